@@ -1,0 +1,29 @@
+# Voter parameters for pitch rate (deg/s), 100 Hz (NOTES.md schema).
+rate_hz: 100
+flagged:
+  window_cycles: 10
+  min_valid_cycles: 8
+range:
+  lower: -120.0
+  upper: 120.0
+  persistence_s: 0.1
+miscompare:
+  instant_threshold: 5.0
+  persistent_on: 3.0
+  persistent_off: 2.0
+  filter_tau_s: 1.0
+oscillation:
+  band_low_rad_s: 6.0
+  band_high_rad_s: 60.0
+  amplitude_threshold: 2.0
+  window_s: 2.0
+  confirm_s: 0.5
+split:
+  small_threshold: 0.5
+  large_threshold: 5.0
+  persistence_s: 0.3
+consolidation:
+  healing_s: 5.0
+  persistence_s: 0.0
+fading:
+  transition_s: 0.3

@@ -1,0 +1,64 @@
+"""The ``quadvote`` command: one module per subcommand (as cantools does).
+
+Each subcommand module defines ``HELP`` (one line), ``add_arguments(parser)``
+and ``run(args) -> int``, and imports its heavy dependencies inside ``run`` so
+that ``quadvote --help`` stays fast. Any :class:`QuadvoteError` becomes
+``error: <message>`` on stderr and exit status 2 (1 for a failed run); a
+traceback is printed only under ``--debug``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import traceback
+from collections.abc import Sequence
+
+from gateway import __version__
+from gateway.errors import QuadvoteError
+
+#: subcommand name -> module under gateway.cli
+SUBCOMMANDS: dict[str, str] = {
+    "vote": "vote",
+    "check-config": "check_config",
+    "faults": "faults",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="quadvote",
+        description="Vote quadruplex-redundant sensors (four-signal voting algorithm) "
+        "and rebroadcast the result on CAN.",
+    )
+    parser.add_argument("--version", action="version", version=f"quadvote {__version__}")
+    parser.add_argument(
+        "--debug", action="store_true", help="show a traceback on errors, log at debug level"
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, module_name in SUBCOMMANDS.items():
+        module = importlib.import_module(f"gateway.cli.{module_name}")
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except QuadvoteError as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        # the reader of our stdout went away (| head): not an error of ours
+        sys.stderr.close()
+        return 0

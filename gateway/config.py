@@ -1,0 +1,470 @@
+"""The gateway configuration: YAML -> one frozen, validated :class:`GatewayConfig`.
+
+Everything is read through :class:`gateway.schema.Section`, so every bad key is
+a one-line :class:`ConfigError` naming the file and the key path
+(``variables[1].sensors[2].value``; list indices count from 0, as in YAML
+path tools). Unknown keys are errors. Relative paths (``dbc``, ``record``, a
+``params`` file) are relative to the config file, so a config directory can be
+moved as a whole.
+
+This module checks what the YAML alone can tell; whether the named messages
+and signals exist and fit is :mod:`gateway.dbc`'s job (``quadvote check-config``
+runs both).
+
+Output signal names default to the bench DBC's convention, ``<prefix>_Voted``,
+``<prefix>_Valid1`` ... with ``prefix`` the variable's name, so a DBC that follows
+it needs only ``output: {message: ...}``. A name given explicitly must exist in
+the DBC; a defaulted optional one (faded, fault bits, counter ...) is simply not
+sent when the message has no such signal. ``null`` switches an optional one off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from gateway.errors import ConfigError, ParamsError
+from gateway.schema import Section
+from gateway.voter.params import Params
+from gateway.yamlfile import read_yaml
+
+#: frames are voted on a timer, or as soon as every fresh sample of the cycle is in
+MODES = ("timer", "frame")
+
+#: per-variable output roles carried once (name, default suffix, required)
+SCALAR_ROLES: tuple[tuple[str, str, bool], ...] = (
+    ("voted", "Voted", True),
+    ("faded", "Faded", False),
+    ("quality", "Quality", True),
+    ("split_suspected", "SplitSuspected", False),
+    ("split_confirmed", "SplitConfirmed", False),
+    ("reset", "Reset", False),
+    ("counter", "Counter", False),
+)
+#: per-signal output roles, one signal each for lanes 1..4 (VoterOutput attribute names)
+LANE_ROLES: tuple[tuple[str, str, bool], ...] = (
+    ("valid", "Valid", True),
+    ("flagged", "Flagged", False),
+    ("range", "Range", False),
+    ("miscompare", "Miscompare", False),
+    ("osc", "Osc", False),
+    ("osc_possible", "OscPossible", False),
+    ("inst", "Inst", False),
+)
+#: status frame roles: role -> default signal name suffix (after ``<prefix>_``)
+STATUS_ROLES: tuple[tuple[str, str], ...] = (
+    ("cycles", "Cycle"),
+    ("overruns", "Overruns"),
+    ("late_cycles", "LateCycles"),
+    ("bus_errors", "BusErrors"),
+    ("frames_rejected", "FramesRejected"),
+    ("tx_errors", "TxErrors"),
+    ("bus_off", "BusOff"),
+    ("mode", "Mode"),
+    ("min_quality", "MinQuality"),
+)
+#: status roles whose value wraps modulo the signal's range (the others saturate)
+WRAPPING_STATUS = frozenset({"cycles"})
+
+#: can.Bus arguments that have their own keys and may not hide in bus.options
+_BUS_OWN_KEYS = ("interface", "channel", "fd", "bitrate")
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.-]*$")
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """The python-can bus, always opened with an explicit interface and channel."""
+
+    interface: str = "socketcan"
+    channel: str | int = "vcan0"
+    fd: bool = False
+    bitrate: int | None = None
+    options: Mapping[str, Any] = dataclasses.field(
+        default_factory=lambda: MappingProxyType({})
+    )
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for ``can.Bus`` (never relying on can.conf, CAN-PITFALLS 7)."""
+        out: dict[str, Any] = dict(self.options)
+        out.update(interface=self.interface, channel=self.channel, fd=self.fd)
+        if self.bitrate is not None:
+            out["bitrate"] = self.bitrate
+        return out
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    """Optional SCHED_FIFO priority, mlockall and CPU affinity (applied by gateway.rt)."""
+
+    priority: int | None = None
+    lock_memory: bool = False
+    cpus: tuple[int, ...] | None = None
+
+
+@dataclass(frozen=True)
+class SignalRef:
+    """A signal of a message in the DBC, with the config key that named it (for errors)."""
+
+    message: str
+    signal: str
+    key: str
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """One of the four lanes of a variable: its value and validity signals."""
+
+    message: str
+    value: str
+    validity: str
+    timeout_s: float
+    valid_values: tuple[int, ...]
+    key: str
+
+
+@dataclass(frozen=True)
+class OutputSignal:
+    """One output role (``valid`` of lane 2, ``voted`` ...) mapped to a DBC signal name.
+
+    ``explicit`` tells whether the config named it (then it must exist in the DBC)
+    or it is the default name (then, for an optional role, it may be absent).
+    """
+
+    role: str
+    lane: int | None  # 0..3 for per-signal roles, None for per-variable ones
+    name: str
+    required: bool
+    explicit: bool
+    key: str
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    message: str
+    signals: tuple[OutputSignal, ...]
+    key: str
+
+
+@dataclass(frozen=True)
+class StatusConfig:
+    message: str
+    signals: tuple[OutputSignal, ...]  # role in STATUS_ROLES, lane None
+    key: str
+
+
+@dataclass(frozen=True)
+class VariableConfig:
+    name: str
+    sensors: tuple[SensorConfig, ...]  # exactly 4, lanes 1..4
+    output: OutputConfig
+    params: Params
+    params_source: str  # the file, or "<config>: variables[i].params" when inline
+    reset: tuple[SignalRef, ...]
+    key: str
+
+
+@dataclass(frozen=True)
+class GatewayConfig:
+    source: str  # the config file (or "<embedded demo>") for messages
+    dbc: Path
+    bus: BusConfig
+    rate_hz: float
+    mode: str
+    realtime: RealtimeConfig
+    record: Path | None
+    status: StatusConfig | None
+    reset: tuple[SignalRef, ...]
+    variables: tuple[VariableConfig, ...]
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def variable(self, name: str) -> VariableConfig:
+        for var in self.variables:
+            if var.name == name:
+                return var
+        names = ", ".join(v.name for v in self.variables)
+        raise ConfigError(f"{self.source}: no variable {name!r} (variables: {names})")
+
+    def with_bus(
+        self, interface: str | None = None, channel: str | int | None = None
+    ) -> GatewayConfig:
+        """This config with the bus interface and/or channel replaced (CLI overrides)."""
+        bus = self.bus
+        if interface is not None:
+            bus = dataclasses.replace(bus, interface=interface)
+        if channel is not None:
+            bus = dataclasses.replace(bus, channel=channel)
+        return dataclasses.replace(self, bus=bus)
+
+
+# ---------------------------------------------------------------------------- reading
+
+
+def load_config(path: str | Path) -> GatewayConfig:
+    """Read and validate a gateway config file (not yet checked against its DBC)."""
+    p = Path(path)
+    return parse_config(read_yaml(p), str(p), p.resolve().parent)
+
+
+def default_config() -> GatewayConfig:
+    """The embedded demo config (python-can's virtual bus, the embedded DBC)."""
+    path = Path(__file__).with_name("data") / "demo.yaml"
+    return parse_config(read_yaml(path), "<embedded demo.yaml>", path.parent)
+
+
+def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
+    """Validate parsed YAML; ``base`` is the directory relative paths start from."""
+    top = Section(data, source=source)
+    dbc = _path(top, "dbc", base)
+    bus = _bus(top)
+    rate = top.number("rate_hz", gt=0, le=10000)
+    mode = top.string("mode", "timer", choices=MODES)
+    realtime = _realtime(top)
+    record = _path(top, "record", base, optional=True)
+    status = _status(top)
+    reset = _reset_sources(top, "reset", ())
+    top.raw("reset", None)
+
+    raw_vars = top.listing("variables")
+    if not raw_vars:
+        raise top.fail("variables", "must list at least one variable", raw_vars)
+    variables: list[VariableConfig] = []
+    seen: dict[str, str] = {}
+    for i, item in enumerate(raw_vars):
+        var = _variable(Section(item, f"variables[{i}]", source), source, base, rate, reset)
+        if var.name in seen:
+            raise ConfigError(
+                f"{source}: {var.key}.name: duplicate variable name "
+                f"(also {seen[var.name]}) (got {var.name!r})"
+            )
+        seen[var.name] = var.key
+        variables.append(var)
+    top.done()
+    return GatewayConfig(
+        source=source,
+        dbc=dbc,
+        bus=bus,
+        rate_hz=rate,
+        mode=mode,
+        realtime=realtime,
+        record=record,
+        status=status,
+        reset=reset,
+        variables=tuple(variables),
+    )
+
+
+def _path(s: Section, key: str, base: Path, optional: bool = False) -> Path | None:
+    if optional and s.raw(key, None) is None:
+        return None
+    value = s.string(key)
+    p = Path(value).expanduser()
+    return p if p.is_absolute() else base / p
+
+
+def _name(s: Section, key: str, default: Any = None) -> str:
+    """A DBC-style name (message, signal, variable): no spaces, no odd characters."""
+    value = s.string(key) if default is None else s.string(key, default)
+    if not _NAME_RE.match(value):
+        raise s.fail(key, "must be a name of letters, digits and _ (as in a DBC)", value)
+    return value
+
+
+def _bus(top: Section) -> BusConfig:
+    s = top.section("bus", {})
+    interface = s.string("interface", "socketcan")
+    channel = s.raw("channel", "vcan0")
+    if isinstance(channel, bool) or not isinstance(channel, (str, int)) or channel == "":
+        raise s.fail("channel", "must be a channel name or number", channel)
+    fd = s.boolean("fd", False)
+    bitrate = None if s.raw("bitrate", None) is None else s.integer("bitrate", ge=1)
+    options = s.section("options", {})
+    for key in _BUS_OWN_KEYS:
+        if options.has(key):
+            raise options.fail(key, f"set it as bus.{key}, not in bus.options", options.raw(key))
+    opts = {str(k): options.raw(str(k)) for k in options.data}
+    options.done()
+    s.done()
+    return BusConfig(interface, channel, fd, bitrate, MappingProxyType(opts))
+
+
+def _realtime(top: Section) -> RealtimeConfig:
+    s = top.section("realtime", {})
+    priority = None if s.raw("priority", None) is None else s.integer("priority", ge=1, le=99)
+    lock = s.boolean("lock_memory", False)
+    cpus: tuple[int, ...] | None = None
+    if s.raw("cpus", None) is not None:
+        items = s.listing("cpus")
+        if not items:
+            raise s.fail("cpus", "must list at least one CPU number (or be left out)", items)
+        for c in items:
+            if isinstance(c, bool) or not isinstance(c, int) or c < 0:
+                raise s.fail("cpus", "must be a list of CPU numbers (0, 1, ...)", items)
+        if len(set(items)) != len(items):
+            raise s.fail("cpus", "lists a CPU twice", items)
+        cpus = tuple(items)
+    s.done()
+    return RealtimeConfig(priority, lock, cpus)
+
+
+def _reset_ref(s: Section) -> SignalRef:
+    ref = SignalRef(_name(s, "message"), _name(s, "signal"), s.path)
+    s.done()
+    return ref
+
+
+def _reset_sources(
+    s: Section, key: str, default: tuple[SignalRef, ...]
+) -> tuple[SignalRef, ...]:
+    """``reset``: a {message, signal} mapping, a list of them, or null for none."""
+    if not s.has(key):
+        return default
+    value = s.raw(key)
+    if value is None:
+        return ()
+    if isinstance(value, list):
+        if not value:
+            raise s.fail(key, "must list at least one {message, signal} (or be null)", value)
+        return tuple(
+            _reset_ref(Section(v, f"{s.key_path(key)}[{j}]", s.source))
+            for j, v in enumerate(value)
+        )
+    return (_reset_ref(s.section(key)),)
+
+
+def _status(top: Section) -> StatusConfig | None:
+    value = top.raw("status", None)
+    if value is None:
+        return None
+    if isinstance(value, str):
+        value = {"message": value}
+    s = Section(value, "status", top.source)
+    message = _name(s, "message")
+    prefix = _name(s, "prefix", "QV")
+    names = s.section("signals", {})
+    signals = []
+    for role, suffix in STATUS_ROLES:
+        explicit = names.has(role)
+        if explicit and names.raw(role) is None:
+            continue
+        name = _name(names, role) if explicit else f"{prefix}_{suffix}"
+        signals.append(
+            OutputSignal(role, None, name, False, explicit, names.key_path(role))
+        )
+    names.done()
+    s.done()
+    return StatusConfig(message, tuple(signals), "status")
+
+
+def _output(s: Section, var_name: str) -> OutputConfig:
+    message = _name(s, "message", f"{var_name}_Vote")
+    prefix = _name(s, "prefix", var_name)
+    signals: list[OutputSignal] = []
+    for role, suffix, required in SCALAR_ROLES:
+        explicit = s.has(role)
+        if explicit and s.raw(role) is None:
+            if required:
+                raise s.fail(role, "is required and cannot be null")
+            continue
+        name = _name(s, role) if explicit else f"{prefix}_{suffix}"
+        signals.append(OutputSignal(role, None, name, required, explicit, s.key_path(role)))
+    for role, suffix, required in LANE_ROLES:
+        explicit = s.has(role)
+        if explicit and s.raw(role) is None:
+            if required:
+                raise s.fail(role, "is required and cannot be null")
+            continue
+        if explicit:
+            names = s.listing(role)
+            if len(names) != 4 or not all(isinstance(n, str) and _NAME_RE.match(n) for n in names):
+                raise s.fail(role, "must list 4 signal names, one per lane", names)
+        else:
+            names = [f"{prefix}_{suffix}{i}" for i in (1, 2, 3, 4)]
+        for lane, name in enumerate(names):
+            key = f"{s.key_path(role)}[{lane}]"
+            signals.append(OutputSignal(role, lane, name, required, explicit, key))
+    s.done()
+    return OutputConfig(message, tuple(signals), s.path)
+
+
+def _sensor(s: Section, default_timeout: float, rate: float) -> SensorConfig:
+    message = _name(s, "message")
+    value = _name(s, "value")
+    validity = _name(s, "validity")
+    timeout = s.number("timeout_s", default_timeout, gt=0)
+    raw_valid = s.raw("valid_values", [1])
+    if (
+        not isinstance(raw_valid, list)
+        or not raw_valid
+        or any(isinstance(v, bool) or not isinstance(v, int) for v in raw_valid)
+    ):
+        raise s.fail("valid_values", "must be a list of whole numbers", raw_valid)
+    s.done()
+    _check_timeout(s, "timeout_s", timeout, rate)
+    return SensorConfig(message, value, validity, timeout, tuple(raw_valid), s.path)
+
+
+def _check_timeout(s: Section, key: str, timeout: float, rate: float) -> None:
+    period = 1.0 / rate
+    if timeout < period * (1 - 1e-9):
+        raise s.fail(
+            key, f"must be at least one cycle ({period:g} s at rate_hz {rate:g})", timeout
+        )
+
+
+def _params(s: Section, source: str, base: Path, rate: float) -> tuple[Params, str]:
+    value = s.raw("params")
+    if isinstance(value, str):
+        p = Path(value).expanduser()
+        p = p if p.is_absolute() else base / p
+        params = Params.from_mapping(read_yaml(p, ParamsError), source=str(p))
+        where = str(p)
+    elif isinstance(value, Mapping):
+        where = f"{source}: {s.key_path('params')}"
+        params = Params.from_mapping(value, source=where)
+    else:
+        raise s.fail("params", "must be a parameter file name or a mapping of parameters", value)
+    if params.rate_hz != rate:
+        raise s.fail(
+            "params",
+            f"rate_hz {params.rate_hz:g} of the voter parameters ({where}) "
+            f"must equal the config's rate_hz {rate:g}",
+        )
+    return params, where
+
+
+def _variable(
+    s: Section, source: str, base: Path, rate: float, reset: tuple[SignalRef, ...]
+) -> VariableConfig:
+    name = _name(s, "name")
+    timeout = s.number("timeout_s", 3.0 / rate, gt=0)
+    _check_timeout(s, "timeout_s", timeout, rate)
+    raw_sensors = s.listing("sensors")
+    if len(raw_sensors) != 4:
+        raise s.fail("sensors", f"must list exactly 4 sensors (got {len(raw_sensors)})")
+    sensors = tuple(
+        _sensor(Section(item, f"{s.key_path('sensors')}[{j}]", source), timeout, rate)
+        for j, item in enumerate(raw_sensors)
+    )
+    seen: dict[tuple[str, str], str] = {}
+    for sensor in sensors:
+        for sig in (sensor.value, sensor.validity):
+            if (sensor.message, sig) in seen:
+                raise ConfigError(
+                    f"{source}: {sensor.key}: signal {sensor.message}.{sig} is also used by "
+                    f"{seen[sensor.message, sig]}"
+                )
+            seen[sensor.message, sig] = sensor.key
+    output = _output(s.section("output", {}), name)
+    params, where = _params(s, source, base, rate)
+    var_reset = _reset_sources(s, "reset", reset)
+    s.raw("reset", None)
+    s.done()
+    return VariableConfig(name, sensors, output, params, where, var_reset, s.path)

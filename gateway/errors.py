@@ -1,0 +1,45 @@
+"""The package's one exception tree.
+
+Every error the user can cause derives from :class:`QuadvoteError`; the CLI
+turns it into ``error: <message>`` and a non-zero exit (a traceback only under
+``--debug``). Messages are one line and name what is wrong: the file, the key
+or line, the value.
+
+    QuadvoteError
+     +-- ConfigError          a configuration or parameter file is wrong
+     |    +-- ParamsError     a voter parameter (NOTES.md schema) is wrong
+     |    +-- DbcError        the DBC database, or a name looked up in it
+     +-- InputError           malformed input data (a CSV line, a log file)
+     +-- BusError             the CAN interface cannot be opened or used
+     +-- RecordError          the maintenance record (SQLite) cannot be used
+"""
+
+from __future__ import annotations
+
+
+class QuadvoteError(Exception):
+    """Base of every error quadvote raises on purpose."""
+
+
+class ConfigError(QuadvoteError):
+    """A configuration file, or one of its keys, is wrong."""
+
+
+class ParamsError(ConfigError):
+    """A voter parameter is missing, unknown or out of its allowed range."""
+
+
+class DbcError(ConfigError):
+    """The DBC file cannot be read, or a message or signal is not in it."""
+
+
+class InputError(QuadvoteError):
+    """Input data (a CSV row, a log line) is malformed."""
+
+
+class BusError(QuadvoteError):
+    """A CAN interface cannot be opened or used."""
+
+
+class RecordError(QuadvoteError):
+    """The maintenance record cannot be opened or written."""

@@ -1,0 +1,107 @@
+"""Optional real-time settings of the gateway process: SCHED_FIFO, mlockall, affinity.
+
+Each is asked for in the config and each may be refused by the system (no
+CAP_SYS_NICE / RLIMIT_RTPRIO, no CAP_IPC_LOCK / RLIMIT_MEMLOCK, a CPU outside
+the cgroup's set). A refused setting is not an error: the gateway still votes
+correctly, only with more jitter, so it logs one clear warning naming the
+setting and what would allow it, and goes on. ``mlockall`` is not in ``os``
+(CAN-PITFALLS 12), hence ctypes.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import logging
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+log = logging.getLogger(__name__)
+
+#: <sys/mman.h> on Linux
+MCL_CURRENT = 1
+MCL_FUTURE = 2
+
+
+@dataclass
+class RtResult:
+    """What was applied and what was refused, for the log and the tests."""
+
+    applied: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _warn(result: RtResult, text: str) -> None:
+    result.warnings.append(text)
+    log.warning("%s", text)
+
+
+def set_fifo(priority: int, result: RtResult) -> None:
+    """SCHED_FIFO at ``priority`` (1..99) for the whole process."""
+    if not hasattr(os, "sched_setscheduler"):
+        _warn(result, "realtime priority: SCHED_FIFO is not available on this system; ignored")
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        _warn(
+            result,
+            f"realtime priority: SCHED_FIFO {priority} not permitted ({exc.strerror}); "
+            "running with normal scheduling (needs CAP_SYS_NICE or LimitRTPRIO)",
+        )
+    else:
+        result.applied.append(f"SCHED_FIFO {priority}")
+
+
+def lock_memory(result: RtResult) -> None:
+    """``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page faults in the cycle."""
+    name = ctypes.util.find_library("c") or "libc.so.6"
+    try:
+        libc = ctypes.CDLL(name, use_errno=True)
+        rc = libc.mlockall(MCL_CURRENT | MCL_FUTURE)
+    except (OSError, AttributeError) as exc:
+        _warn(result, f"lock memory: mlockall is not available ({exc}); ignored")
+        return
+    if rc != 0:
+        err = ctypes.get_errno()
+        _warn(
+            result,
+            f"lock memory: mlockall not permitted ({os.strerror(err)}); "
+            "memory may be paged (needs CAP_IPC_LOCK or LimitMEMLOCK=infinity)",
+        )
+    else:
+        result.applied.append("mlockall")
+
+
+def set_affinity(cpus: Iterable[int], result: RtResult) -> None:
+    """Pin the process to ``cpus``."""
+    wanted = sorted(set(cpus))
+    if not hasattr(os, "sched_setaffinity"):
+        _warn(result, "cpu affinity: not available on this system; ignored")
+        return
+    try:
+        os.sched_setaffinity(0, wanted)
+    except (PermissionError, OSError, ValueError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc)
+        _warn(result, f"cpu affinity: cannot pin to CPUs {wanted} ({reason}); not pinned")
+    else:
+        result.applied.append(f"affinity {wanted}")
+
+
+def apply(
+    priority: int | None = None,
+    lock: bool = False,
+    cpus: Iterable[int] | None = None,
+) -> RtResult:
+    """Apply each requested setting; refused ones become warnings, never errors."""
+    result = RtResult()
+    if cpus is not None:
+        set_affinity(cpus, result)
+    if lock:
+        lock_memory(result)
+    if priority is not None:
+        set_fifo(priority, result)
+    if result.applied:
+        log.info("real-time settings: %s", ", ".join(result.applied))
+    return result

@@ -1,0 +1,33 @@
+"""Flagged faults detection, paper section 2.3.1.
+
+The input validity goes through a moving window of ``window_cycles`` cycles:
+the signal is flagged while fewer than ``min_valid_cycles`` of them are 1. A
+non-finite sample counts as validity 0 (docs/voter.md step 1). The held value
+(a sample with validity 0 is discarded) is done together with the range check
+in :mod:`gateway.voter.range`, which also discards out-of-range samples. A
+signal that has never had an accepted sample is flagged as well: there is
+nothing to hold. Reset has no effect here (2.3.1, NOTES 8).
+
+Arrays are signal-major, (4, B).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gateway.voter.window import SlidingCount
+
+
+def input_validity(x: np.ndarray, iv: np.ndarray) -> np.ndarray:
+    """Validity as the window sees it: a NaN or infinite sample is invalid."""
+    return iv & np.isfinite(x)
+
+
+def update_window(window: SlidingCount, ivf: np.ndarray) -> np.ndarray:
+    """Push this cycle's validities; return the count of ones in each window."""
+    return window.push(ivf)
+
+
+def indicate(count: np.ndarray, min_valid, no_value: np.ndarray) -> np.ndarray:
+    """The flagged fault: too few valid inputs in the window, or no value ever."""
+    return (count < min_valid) | no_value

@@ -1,0 +1,83 @@
+"""Miscompare detection, paper section 2.3.2.
+
+Both miscompares compare each signal with the *previous* voted value.
+
+Persistent: a first-order low-pass of ``|x_i(k) - voted(k-1)|`` (NOTES 1;
+exact discretisation ``a = 1 - exp(-Ts / tau)``) with ON/OFF hysteresis. The
+filter is retained (not updated, so that it cannot wind up on known-bad data)
+while the signal has a flagged or range fault, while a split is suspected or
+confirmed, and before the first vote; Reset has priority and zeroes it. With
+exactly two valid signals a fault declared on one fails the other as well: it
+is not possible to tell which one is right (NOTES 5; the partner's indication
+clears when neither has its own indication any more, then it heals normally).
+
+Instantaneous: evaluated after the consolidation (it needs this cycle's valid
+set, NOTES 4) for the valid signals with no flagged, range or oscillatory
+indication and no split, only while three or more of them are valid; it takes
+the signal out of this cycle's vote and declares nothing.
+
+Arrays are signal-major, (4, B).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gateway.voter.window import count4
+
+
+def persistent(
+    error: np.ndarray,
+    hold: np.ndarray | None,
+    filt: np.ndarray,
+    own: np.ndarray,
+    gain,
+    on,
+    off,
+    reset: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Filter and hysteresis: returns (filter, own indication).
+
+    ``hold`` marks the filters retained this cycle (None: none is).
+    """
+    updated = filt + gain * (error - filt)
+    filt = updated if hold is None else np.where(hold, filt, updated)
+    if reset is not None:
+        filt = np.where(reset, 0.0, filt)
+    # ON above the upper threshold, OFF below the lower one, else unchanged
+    own = (filt > on) | (own & (filt >= off))
+    return filt, own
+
+
+def two_valid_rule(
+    own: np.ndarray,
+    valid_prev: np.ndarray,
+    pair: np.ndarray,
+    partner: np.ndarray,
+    reset: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The partner of a failing signal among exactly two valid ones fails too.
+
+    Returns (pair, partner): ``pair`` marks signals failed through their partner,
+    ``partner`` the signal (0..3) that tripped.
+    """
+    if pair.any():
+        partner_own = own[partner, np.arange(own.shape[1])[None, :]]
+        pair = pair & (own | partner_own)
+    trip = own & valid_prev
+    hit = (count4(valid_prev) == 2) & trip.any(axis=0)
+    if hit.any():
+        other = valid_prev & ~trip & hit
+        pair = pair | other
+        partner = np.where(other, trip.argmax(axis=0), partner).astype(np.int8)
+    if reset is not None:
+        pair = pair & ~reset
+    return pair, partner
+
+
+def instantaneous(
+    error: np.ndarray, candidates: np.ndarray, enabled: np.ndarray, threshold
+) -> np.ndarray:
+    """Signals out of this cycle's vote: candidates farther than the threshold."""
+    active = enabled & (count4(candidates) >= 3)
+    return candidates & active & (error > threshold)

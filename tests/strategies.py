@@ -1,0 +1,309 @@
+"""Shared Hypothesis strategies: voter parameter sets and fault scenarios.
+
+Parameters are drawn small (rates 50/100/200 Hz, windows and times of a few
+tenths of a second) so that faults are declared *and* cleared within a few
+hundred cycles. A scenario is a base trajectory per signal (a common constant
+or slow sine plus a small per-signal bias and noise) with faults injected on
+random signals over random intervals, sized from the parameter set (fault
+amplitudes around the thresholds, oscillations inside and outside the band),
+plus occasional Reset pulses. Bulk noise comes from a seeded ``random.Random``
+so that drawing stays fast; the fault list itself is drawn by Hypothesis and
+shrinks.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field
+from typing import Any
+
+from hypothesis import strategies as st
+
+from gateway.voter.params import Params
+
+FAULT_KINDS = (
+    "spike",
+    "drift",
+    "freeze",
+    "osc_in",
+    "osc_out",
+    "osc_all",
+    "saturate",
+    "out_of_range",
+    "dropout_short",
+    "dropout_long",
+    "dropout_two",
+    "nonfinite",
+    "split",
+    "offset",
+)
+#: Draw weights: the kinds that need long intervals or a lucky combination come more often.
+_WEIGHTED_KINDS = (
+    *FAULT_KINDS,
+    "osc_in",
+    "osc_in",
+    "out_of_range",
+    "dropout_two",
+    "drift",
+    "split",
+)
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One injected fault: what, on which signals, from which cycle, for how long."""
+
+    kind: str
+    signals: tuple[int, ...]
+    start: int
+    length: int
+    magnitude: float
+    freq_rad_s: float = 0.0
+
+
+@dataclass
+class Scenario:
+    """Inputs for ``n`` cycles, plus the faults that built them (for failure messages)."""
+
+    values: list[list[float]]
+    validities: list[list[bool]]
+    resets: list[bool]
+    faults: list[Fault] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return len(self.resets)
+
+
+def _round2(x: float) -> float:
+    return round(x, 2)
+
+
+@st.composite
+def params_mappings(draw: st.DrawFn) -> dict[str, Any]:
+    """A parameter mapping (NOTES.md schema) that satisfies every check of docs/voter.md."""
+    rate = draw(st.sampled_from([50, 100, 200]))
+    window = draw(st.integers(1, 10))
+    min_valid = draw(st.integers(1, window))
+    lower = float(draw(st.integers(-12, -6)))
+    upper = float(draw(st.integers(6, 12)))
+    times = st.sampled_from([0.0, 0.01, 0.02, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3])
+
+    instant = _round2(draw(st.floats(0.5, 3.0)))
+    on = _round2(draw(st.floats(0.3, 2.0)))
+    off = _round2(on * draw(st.floats(0.3, 0.9)))
+    if not off < on or off <= 0:
+        off = on / 2
+    tau = draw(st.sampled_from([0.02, 0.05, 0.1, 0.2, 0.5, 1.0]))
+
+    band_low = float(draw(st.sampled_from([12.0, 16.0, 20.0, 25.0, 30.0])))
+    nyquist = math.pi * rate
+    band_high = min(band_low * draw(st.sampled_from([2.0, 3.0, 5.0, 8.0])), 0.8 * nyquist)
+    # window_s * band_low >= 2 pi: one to three cycles of the lowest frequency
+    cycles_in_window = draw(st.sampled_from([1.0, 1.2, 1.6, 2.1]))
+    window_s = math.ceil(cycles_in_window * 2 * math.pi / band_low * 100) / 100
+    amp_thr = _round2(draw(st.floats(0.2, 1.5)))
+
+    small = _round2(draw(st.floats(0.1, 0.5)))
+    large = _round2(draw(st.floats(1.0, 4.0)))
+
+    return {
+        "rate_hz": rate,
+        "flagged": {"window_cycles": window, "min_valid_cycles": min_valid},
+        "range": {"lower": lower, "upper": upper, "persistence_s": draw(times)},
+        "miscompare": {
+            "instant_threshold": instant,
+            "persistent_on": on,
+            "persistent_off": off,
+            "filter_tau_s": tau,
+        },
+        "oscillation": {
+            "band_low_rad_s": band_low,
+            "band_high_rad_s": band_high,
+            "amplitude_threshold": amp_thr,
+            "window_s": window_s,
+            "confirm_s": draw(times),
+        },
+        "split": {
+            "small_threshold": small,
+            "large_threshold": large,
+            "persistence_s": draw(times),
+        },
+        "consolidation": {
+            "healing_s": draw(st.sampled_from([0.0, 0.01, 0.05, 0.1, 0.2, 0.3, 0.5])),
+            "persistence_s": draw(st.sampled_from([0.0, 0.0, 0.0, 0.01, 0.05, 0.1])),
+        },
+        "fading": {"transition_s": draw(times)},
+    }
+
+
+def params() -> st.SearchStrategy[Params]:
+    """Valid :class:`Params`, built through ``Params.from_mapping`` like a parameter file."""
+    return params_mappings().map(Params.from_mapping)
+
+
+@st.composite
+def faults(draw: st.DrawFn, p: Params, n_cycles: int) -> Fault:
+    """One fault sized from the parameter set ``p``."""
+    kind = draw(st.sampled_from(_WEIGHTED_KINDS))
+    rate = p.rate_hz
+    sig = draw(st.integers(0, 3))
+    signals: tuple[int, ...] = (sig,)
+    mag = 0.0
+    freq = 0.0
+    mis = p.miscompare
+    osc = p.oscillation
+    if kind == "spike":
+        length = draw(st.integers(1, 4))
+        mag = draw(st.sampled_from([-1, 1])) * mis.instant_threshold * draw(st.floats(0.8, 3.0))
+    elif kind in ("drift", "offset"):
+        length = draw(st.integers(5, 250))
+        mag = draw(st.sampled_from([-1, 1])) * draw(
+            st.floats(0.5, 2.5) | st.just(mis.instant_threshold * 1.5)
+        )
+    elif kind == "freeze":
+        length = draw(st.integers(5, 250))
+        mag = float(draw(st.sampled_from([math.nan, 0.0, -3.0, 4.0])))  # nan: hold
+    elif kind in ("osc_in", "osc_all"):
+        length = draw(st.integers(int(osc.window_s * rate), int(osc.window_s * rate) + 250))
+        mag = osc.amplitude_threshold * draw(st.floats(0.7, 3.0))
+        lo, hi = osc.band_low_rad_s, osc.band_high_rad_s
+        freq = lo * (hi / lo) ** draw(st.floats(0.05, 0.95))
+        if kind == "osc_all":
+            signals = (0, 1, 2, 3)
+    elif kind == "osc_out":
+        length = draw(st.integers(50, 300))
+        mag = osc.amplitude_threshold * draw(st.floats(0.7, 3.0))
+        below = osc.band_low_rad_s * draw(st.floats(0.1, 0.4))
+        above = min(osc.band_high_rad_s * draw(st.floats(2.5, 6.0)), 0.9 * math.pi * rate)
+        freq = draw(st.sampled_from([below, above]))
+    elif kind in ("saturate", "out_of_range"):
+        length = draw(st.integers(1, 150))
+        mag = float(draw(st.sampled_from([-1, 1])))
+    elif kind == "dropout_short":
+        length = draw(st.integers(1, p.flagged.window_cycles + 2))
+    elif kind == "dropout_long":
+        length = draw(st.integers(10, 150))
+    elif kind == "dropout_two":
+        length = draw(st.integers(30, 250))
+        signals = tuple(draw(st.permutations([0, 1, 2, 3]))[:2])
+    elif kind == "nonfinite":
+        length = draw(st.integers(1, 6))
+        mag = draw(st.sampled_from([math.nan, math.inf, -math.inf]))
+    else:  # split
+        length = draw(st.integers(5, 200))
+        first = draw(st.permutations([0, 1, 2, 3]))
+        signals = tuple(first)  # first two get +d, last two -d
+        mag = p.split.large_threshold / 2 * draw(st.floats(0.9, 1.6))
+    # mostly a fault that ends inside the scenario (so that it can clear), sometimes not
+    latest = n_cycles - length - 10 if draw(st.booleans()) else n_cycles - 5
+    start = draw(st.integers(0, max(0, latest)))
+    return Fault(kind, signals, start, length, mag, freq)
+
+
+def _apply(f: Fault, p: Params, x: list[list[float]], v: list[list[bool]], rng: random.Random):
+    """Inject one fault into the value and validity arrays, in place."""
+    n = len(x)
+    ts = 1.0 / p.rate_hz
+    end = min(n, f.start + f.length)
+    for k in range(f.start, end):
+        j = k - f.start
+        for pos, i in enumerate(f.signals):
+            if f.kind in ("spike", "offset"):
+                x[k][i] += f.magnitude
+            elif f.kind == "drift":
+                x[k][i] += f.magnitude * (j + 1) / f.length
+            elif f.kind == "freeze":
+                x[k][i] = x[f.start][i] if math.isnan(f.magnitude) else f.magnitude
+            elif f.kind in ("osc_in", "osc_out"):
+                x[k][i] += f.magnitude * math.sin(f.freq_rad_s * j * ts)
+            elif f.kind == "osc_all":
+                # the real variable oscillates: every signal, slightly delayed
+                x[k][i] += f.magnitude * math.sin(f.freq_rad_s * (j * ts - 0.01 * pos))
+            elif f.kind == "saturate":
+                x[k][i] = p.range.upper if f.magnitude > 0 else p.range.lower
+            elif f.kind == "out_of_range":
+                over = 0.5 + 3.0 * rng.random()
+                x[k][i] = p.range.upper + over if f.magnitude > 0 else p.range.lower - over
+            elif f.kind in ("dropout_short", "dropout_long", "dropout_two"):
+                v[k][i] = False
+                if rng.random() < 0.5:
+                    x[k][i] = 1e6 * rng.random()  # garbage behind an invalid flag
+            elif f.kind == "nonfinite":
+                x[k][i] = f.magnitude
+                v[k][i] = rng.random() < 0.7
+            elif f.kind == "split":
+                x[k][i] += f.magnitude if pos < 2 else -f.magnitude
+
+
+@st.composite
+def scenarios(
+    draw: st.DrawFn,
+    n_cycles: int = 400,
+    params: Params | None = None,
+    max_faults: int = 6,
+) -> Scenario:
+    """A fault scenario of ``n_cycles`` cycles for the parameter set ``params``.
+
+    Without ``params`` the paper's section 4 scale is assumed (thresholds of a
+    few units); pass the lane's parameters to size the faults from them.
+    """
+    p = params if params is not None else draw(params_mappings().map(Params.from_mapping))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = random.Random(seed)
+    ts = 1.0 / p.rate_hz
+
+    # base trajectory: a common truth, constant or a slow sine below the band
+    level = draw(st.sampled_from([0.0, 1.0, 3.0, -2.5]))
+    slow = draw(st.booleans())
+    slow_amp = draw(st.floats(0.0, 1.5)) if slow else 0.0
+    slow_w = p.oscillation.band_low_rad_s * draw(st.floats(0.02, 0.15))
+    # per-signal bias and noise, small compared with the split pair threshold
+    spread = draw(st.sampled_from([0.0, 0.2, 0.5])) * p.split.small_threshold
+    biases = [spread * (2 * rng.random() - 1) for _ in range(4)]
+    noise = draw(st.sampled_from([0.0, 0.0, 0.02, 0.1])) * min(
+        p.split.small_threshold, p.oscillation.amplitude_threshold
+    )
+
+    values: list[list[float]] = []
+    for k in range(n_cycles):
+        truth = level + slow_amp * math.sin(slow_w * k * ts)
+        values.append([truth + biases[i] + noise * (2 * rng.random() - 1) for i in range(4)])
+    validities = [[True] * 4 for _ in range(n_cycles)]
+
+    fault_list = draw(st.lists(faults(p, n_cycles), min_size=1, max_size=max_faults))
+    # apply value-shaping faults first, then the ones that overwrite values
+    order = {
+        "offset": 0,
+        "drift": 0,
+        "osc_in": 0,
+        "osc_out": 0,
+        "osc_all": 0,
+        "split": 0,
+        "spike": 1,
+        "freeze": 2,
+        "saturate": 2,
+        "out_of_range": 2,
+        "dropout_short": 3,
+        "dropout_long": 3,
+        "dropout_two": 3,
+        "nonfinite": 3,
+    }
+    for f in sorted(fault_list, key=lambda f: order[f.kind]):
+        _apply(f, p, values, validities, rng)
+
+    resets = [False] * n_cycles
+    n_resets = draw(st.sampled_from([0, 0, 1, 2, 3]))
+    for _ in range(n_resets):
+        k0 = draw(st.integers(0, n_cycles - 1))
+        for k in range(k0, min(n_cycles, k0 + draw(st.integers(1, 3)))):
+            resets[k] = True
+    return Scenario(values, validities, resets, fault_list)
+
+
+@st.composite
+def params_and_scenarios(draw: st.DrawFn, n_cycles: int = 400) -> tuple[Params, Scenario]:
+    """A parameter set and a scenario sized for it."""
+    p = draw(params())
+    return p, draw(scenarios(n_cycles=n_cycles, params=p))

@@ -1,0 +1,338 @@
+"""The oracle checked against the paper itself, not only against the bank.
+
+Hand-built situations taken from the paper's section 2 (each test cites it) and
+the section 4 acceptance timeline, plus a check that the shared scenarios do
+exercise every module.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections import Counter
+from typing import Any
+
+from hypothesis import HealthCheck, given, settings
+from oracle import OracleVoter, median
+from strategies import Scenario, params_and_scenarios
+
+from gateway.voter.params import Params
+
+OK4 = [True] * 4
+PAPER4 = [3.4, 3.2, 3.0, 2.9]
+
+
+def mapping(**overrides: dict[str, Any]) -> dict[str, Any]:
+    """NOTES.md example parameter file (section 4 values), with sections patched."""
+    m: dict[str, Any] = {
+        "rate_hz": 100,
+        "flagged": {"window_cycles": 10, "min_valid_cycles": 8},
+        "range": {"lower": -10.0, "upper": 10.0, "persistence_s": 0.2},
+        "miscompare": {
+            "instant_threshold": 2.0,
+            "persistent_on": 1.5,
+            "persistent_off": 1.0,
+            "filter_tau_s": 2.0,
+        },
+        "oscillation": {
+            "band_low_rad_s": 4.0,
+            "band_high_rad_s": 49.0,
+            "amplitude_threshold": 1.0,
+            "window_s": 2.0,
+            "confirm_s": 1.0,
+        },
+        "split": {"small_threshold": 0.2, "large_threshold": 2.0, "persistence_s": 0.5},
+        "consolidation": {"healing_s": 10.0, "persistence_s": 0.0},
+        "fading": {"transition_s": 0.5},
+    }
+    for section, patch in overrides.items():
+        m[section] = {**m[section], **patch}
+    return m
+
+
+def voter(**overrides: dict[str, Any]) -> OracleVoter:
+    return OracleVoter(Params.from_mapping(mapping(**overrides)))
+
+
+def run(o: OracleVoter, x: list[float], n: int, iv: list[bool] = OK4) -> dict[str, Any]:
+    """``n`` identical cycles; the last output."""
+    out: dict[str, Any] = {}
+    for _ in range(n):
+        out = o.step(x, iv, False)
+    return out
+
+
+def test_median_of_section4_signals_is_3_1() -> None:
+    """Section 4: 3.4, 3.2, 3.0, 2.9 vote 3.1 with quality 4; 2.5: median of 1..4 values."""
+    o = voter()
+    out = o.step(PAPER4, OK4, False)
+    assert out["voted"] == 3.1
+    assert out["faded"] == 3.1  # the priming cycle is not faded
+    assert out["quality"] == 4
+    assert out["valid"] == OK4 and out["used"] == OK4
+    assert median([3.4, 2.9]) == 3.15
+    assert median([3.0, 3.4, 2.9]) == 3.0
+    assert median([6.0]) == 6.0
+
+
+def test_spike_is_instantaneous_miscompare_only() -> None:
+    """2.3.2 / section 4 at 4.5 s: a short peak leaves the vote, validity stays 1."""
+    o = voter()
+    run(o, PAPER4, 50)
+    out = o.step([3.4, 6.0, 3.0, 2.9], OK4, False)
+    assert out["inst"] == [False, True, False, False]
+    assert out["valid"] == OK4
+    assert out["used"] == [True, False, True, True]
+    assert out["voted"] == 3.0 and out["quality"] == 3
+    out = run(o, PAPER4, 1)
+    assert out["voted"] == 3.1 and out["quality"] == 4 and not any(out["miscompare"])
+
+
+def test_invalid_input_holds_previous_value() -> None:
+    """2.3.1: with input validity 0 the previous value is held, the new one discarded."""
+    o = voter()
+    run(o, PAPER4, 20)
+    out = o.step([3.4, 99.0, 3.0, 2.9], [True, False, True, True], False)
+    assert out["voted"] == 3.1 and not any(out["flagged"])  # window 10, 8 needed
+    out = o.step([3.4, math.nan, 3.0, 2.9], OK4, False)  # non-finite = invalid
+    assert out["voted"] == 3.1 and not any(out["flagged"])
+    out = run(o, [3.4, 99.0, 3.0, 2.9], 1, [True, False, True, True])
+    assert out["flagged"] == [False, True, False, False]
+    assert out["valid"] == [True, False, True, True]
+
+
+def test_range_limits_inclusive_and_persistence() -> None:
+    """2.3.3 / NOTES 3: a value on the limit is in range; beyond it, declared after n(T)."""
+    o = voter(range={"upper": 3.4}, consolidation={"healing_s": 0.0})
+    out = run(o, PAPER4, 10)  # signal 1 sits on the upper limit
+    assert not any(out["range"]) and out["used"] == OK4 and out["voted"] == 3.1
+    beyond = [3.4, 3.5, 3.0, 2.9]
+    held = [o.step(beyond, OK4, False) for _ in range(21)]
+    assert not any(h["range"][1] for h in held[:20])  # counter 1..20 <= n = 20
+    assert held[0]["voted"] == 3.1  # signal 2 holds 3.2 meanwhile
+    assert held[20]["range"] == [False, True, False, False]
+    assert held[20]["valid"][1] is False
+    out = o.step(PAPER4, OK4, False)  # in range again: cleared at once
+    assert out["range"] == [False] * 4 and out["valid"] == OK4  # healing 0
+
+
+def test_reset_restores_validities() -> None:
+    """2.4 / NOTES 8: Reset clears every indication, validities restored in that cycle."""
+    o = voter()
+    run(o, PAPER4, 10)
+    out = run(o, [3.4, 12.0, 3.0, 2.9], 30)
+    assert out["valid"] == [True, False, True, True] and out["range"][1]
+    out = o.step([3.4, 12.0, 3.0, 2.9], OK4, True)
+    assert out["valid"] == OK4 and not any(out["range"])
+    assert out["faded"] == out["voted"]
+
+
+def test_confirmed_split_fails_all_until_reset() -> None:
+    """2.3.5 / NOTES 6: suspected holds the vote; confirmed fails all four; only Reset clears."""
+    o = voter(consolidation={"healing_s": 0.1})
+    run(o, [1.0] * 4, 10)
+    split = [2.05, 2.1, -0.05, -0.1]  # pairs 0.05 apart, middle gap 2.15 > 2.0
+    out = o.step(split, OK4, False)
+    assert out["split_suspected"] and not out["split_confirmed"]
+    assert out["voted"] == 1.0 and out["quality"] == 0 and out["valid"] == OK4
+    outs = [o.step(split, OK4, False) for _ in range(50)]
+    assert all(h["split_suspected"] for h in outs[:49])  # counter 2..50 <= n = 50
+    assert outs[49]["split_confirmed"] and not outs[49]["split_suspected"]
+    assert outs[49]["valid"] == [False] * 4 and outs[49]["quality"] == 0
+    out = run(o, [1.0] * 4, 200)  # scenario gone, far beyond the healing time
+    assert out["split_confirmed"] and out["valid"] == [False] * 4 and out["voted"] == 1.0
+    out = o.step([1.0] * 4, OK4, True)
+    assert not out["split_confirmed"] and out["valid"] == OK4 and out["quality"] == 4
+
+
+def test_two_valid_rule_fails_both() -> None:
+    """2.3.2 / NOTES 5: with two valid signals a miscompare fault fails both."""
+    o = voter(miscompare={"filter_tau_s": 0.1}, consolidation={"healing_s": 0.2})
+    base = [1.0, 1.0, 1.1, 0.9]
+    run(o, base, 10)
+    drop = [True, True, False, False]
+    out = run(o, base, 5, drop)
+    assert out["valid"] == drop and out["voted"] == 1.0
+    # signal 1 drifts away: no instantaneous miscompare with two valid signals
+    out = run(o, [4.0, 1.0, 1.1, 0.9], 1, drop)
+    assert not any(out["inst"]) and out["voted"] == 2.5
+    while all(out["valid"][:2]):
+        before = out
+        out = o.step([4.0, 1.0, 1.1, 0.9], drop, False)
+    assert before["quality"] == 2
+    assert out["miscompare"][:2] == [True, True]
+    assert out["valid"] == [False] * 4 and out["quality"] == 0
+    assert out["voted"] == 2.5  # frozen
+    # both come back: the partner heals only once neither miscompares, then healing
+    out = run(o, base, 400)
+    assert out["valid"] == OK4
+
+
+def test_oscillatory_fault_one_of_four() -> None:
+    """2.3.4: one in-band oscillating signal among three calm ones is possible, then confirmed."""
+    o = voter(miscompare={"persistent_on": 5.0, "persistent_off": 4.0})
+    ts = 0.01
+    seen_possible = seen_confirmed = False
+    first_possible = None
+    for k in range(600):
+        x = [1.0, 1.0 + 2.0 * math.sin(14.0 * k * ts), 1.0, 1.0]
+        out = o.step(x, OK4, False)
+        if out["osc_possible"][1]:
+            seen_possible = True
+            first_possible = first_possible if first_possible is not None else k
+            assert out["used"][1] and not out["osc"][1]
+            assert not out["inst"][1]  # no instantaneous miscompare while possible
+        if out["osc"][1]:
+            seen_confirmed = True
+            assert out["valid"][1] is False and not out["osc_possible"][1]
+    assert seen_possible and seen_confirmed and first_possible is not None
+
+
+def test_real_oscillation_is_not_a_fault() -> None:
+    """2.3.4: when all four oscillate, no oscillatory fault is declared."""
+    o = voter()
+    for k in range(600):
+        x = [1.0 + 2.0 * math.sin(14.0 * k * 0.01) for _ in range(4)]
+        out = o.step(x, OK4, False)
+        assert not any(out["osc"]) and not any(out["osc_possible"])
+
+
+def test_fading_eq1() -> None:
+    """2.6 Eq. (1): after a state change the output moves linearly from the previous one."""
+    o = voter(fading={"transition_s": 0.1})
+    run(o, PAPER4, 5)
+    out = o.step([3.4, 3.2, 3.0, 2.9], [True, True, True, False], False)
+    assert out["used"] == [True, True, True, True]  # window not yet below 8
+    outs = [o.step(PAPER4, [True, True, True, False], False) for _ in range(3)]
+    change = outs[2]  # third invalid cycle: count 7 < 8, flagged, state change
+    assert change["flagged"][3] and change["voted"] == 3.2
+    assert change["faded"] == 3.1  # r = 0: the previous output
+    follow = [o.step(PAPER4, [True, True, True, False], False) for _ in range(11)]
+    for j, h in enumerate(follow, start=1):
+        r = j * (0.01 / 0.1)
+        want = 3.2 if r >= 1 else 3.2 * r + 3.1 * (1 - r)
+        assert h["faded"] == want
+
+
+def test_section4_timeline() -> None:
+    """Section 4 acceptance test (with NOTES 1 and 2): the paper's times, +- 0.3 s."""
+    o = voter()
+    events: dict[str, float] = {}
+    at: dict[float, dict[str, Any]] = {}
+    for k in range(4000):
+        t = k / 100
+        x = list(PAPER4)
+        if 4.5 <= t < 4.53:
+            x[1] = 6.0
+        if 5.0 <= t < 9.0:
+            x[1] = 3.2 + (8.0 - 3.2) * (t - 5.0) / 4.0
+        if t >= 12.5:
+            x[2] = 3.0 + 2.5 * math.sin(1.0 * (t - 12.5))
+        if t >= 30.0:
+            x[0] = 0.0
+        if t >= 35.0:
+            x[1] = 10.0
+        out = o.step(x, OK4, False)
+        at[round(t, 2)] = out
+        if 5.0 <= t and out["inst"][1]:
+            events.setdefault("inst2", t)
+        if out["miscompare"][1]:
+            events.setdefault("mis2", t)
+        if "mis2" in events and t < 30 and not out["miscompare"][1]:
+            events.setdefault("mis2_off", t)
+        if "mis2_off" in events and out["valid"][1]:
+            events.setdefault("valid2", t)
+        if not out["valid"][2]:
+            events.setdefault("fail3", t)
+        if t >= 35.0 and out["quality"] == 0:
+            events.setdefault("fail24", t)
+    for name, paper_t in {
+        "inst2": 6.7,
+        "mis2": 7.6,
+        "mis2_off": 11.5,
+        "valid2": 21.5,
+        "fail3": 17.5,
+        "fail24": 36.0,
+    }.items():
+        assert abs(events[name] - paper_t) <= 0.3, (name, events[name], paper_t)
+    assert at[4.5]["voted"] == 3.0 and at[4.5]["quality"] == 3
+    assert at[5.5]["voted"] == 3.2  # the drifting signal no longer affects the median
+    assert at[7.0]["voted"] == 3.0
+    assert at[18.0]["voted"] == 3.15 and at[18.0]["quality"] == 2  # NOTES 2
+    assert at[35.5]["voted"] == 6.45 and not any(at[35.5]["inst"])
+    assert at[39.99]["quality"] == 0 and at[39.99]["voted"] == 6.45  # frozen
+
+
+def test_state_copy_continues_identically() -> None:
+    """A deep copy of the oracle is a full state snapshot (used by the round-trip test)."""
+    o = voter(oscillation={"band_low_rad_s": 10.0}, split={"persistence_s": 0.05})
+    xs = [[1.0 + 0.5 * math.sin(0.3 * k), 1.0, 1.2, 0.9 + (k > 150) * 2.0] for k in range(300)]
+    for x in xs[:100]:
+        o.step(x, OK4, False)
+    twin = copy.deepcopy(o)
+    for x in xs[100:]:
+        assert o.step(x, OK4, False) == twin.step(x, OK4, False)
+
+
+def test_scenarios_exercise_every_module() -> None:
+    """The shared scenarios must declare and clear faults in every module, not just add noise."""
+    hits: Counter[str] = Counter()
+    cleared: Counter[str] = Counter()
+    total = [0]
+
+    @settings(
+        max_examples=120,
+        deadline=None,
+        database=None,
+        derandomize=True,
+        suppress_health_check=list(HealthCheck),
+    )
+    @given(params_and_scenarios(n_cycles=400))
+    def collect(ps: tuple[Params, Scenario]) -> None:
+        p, sc = ps
+        o = OracleVoter(p)
+        total[0] += 1
+        seen: set[str] = set()
+        gone: set[str] = set()
+        prev: dict[str, Any] | None = None
+        for k in range(sc.n):
+            out = o.step(sc.values[k], sc.validities[k], sc.resets[k])
+            for key in ("inst", "miscompare", "range", "flagged", "osc_possible", "osc"):
+                if any(out[key]):
+                    seen.add(key)
+                if prev is not None and any(prev[key]) and not any(out[key]):
+                    gone.add(key)
+            for key in ("split_suspected", "split_confirmed"):
+                if out[key]:
+                    seen.add(key)
+            if not all(out["valid"]):
+                seen.add("invalid")
+            if prev is not None and not all(prev["valid"]) and all(out["valid"]):
+                gone.add("invalid")
+            if out["faded"] != out["voted"]:
+                seen.add("fading")
+            if any(sc.resets):
+                seen.add("reset")
+            prev = out
+        hits.update(seen)
+        cleared.update(gone)
+
+    collect()
+    n = total[0]
+    rate = {k: hits[k] / n for k in hits}
+    for key, least in {
+        "inst": 0.3,
+        "miscompare": 0.3,
+        "invalid": 0.5,
+        "flagged": 0.2,
+        "range": 0.05,
+        "osc_possible": 0.05,
+        "osc": 0.02,
+        "split_suspected": 0.03,
+        "split_confirmed": 0.02,
+        "fading": 0.3,
+        "reset": 0.2,
+    }.items():
+        assert rate.get(key, 0.0) >= least, (key, rate)
+    for key in ("inst", "miscompare", "invalid", "flagged", "range"):
+        assert cleared[key] / n >= 0.03, (key, dict(cleared))

@@ -1,0 +1,57 @@
+"""gateway.rt: each setting is applied or refused with one warning, never an error."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+from gateway import rt
+
+
+def test_affinity_to_current_cpus_applies() -> None:
+    cpus = sorted(os.sched_getaffinity(0))
+    result = rt.apply(cpus=cpus)
+    assert result.applied == [f"affinity {cpus}"] and result.warnings == []
+
+
+def test_affinity_to_missing_cpu_warns() -> None:
+    before = os.sched_getaffinity(0)
+    result = rt.apply(cpus=[4095])
+    assert result.applied == []
+    assert len(result.warnings) == 1 and "cpu affinity" in result.warnings[0]
+    assert os.sched_getaffinity(0) == before
+
+
+def test_fifo_and_mlockall_in_a_child_process() -> None:
+    """In a child so the test process keeps its scheduling; applied or one warning each."""
+    code = (
+        "from gateway import rt; r = rt.apply(priority=10, lock=True); "
+        "print(len(r.applied) + len(r.warnings)); "
+        "import os; print(os.sched_getscheduler(0) == os.SCHED_FIFO, 'SCHED_FIFO 10' in r.applied)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=30, check=True
+    )
+    lines = out.stdout.split()
+    assert lines[0] == "2"
+    assert lines[1] == lines[2]  # FIFO reported applied exactly when it is in force
+
+
+def test_fifo_refused_without_privilege_is_a_warning() -> None:
+    """Drop RLIMIT_RTPRIO to 0 in a non-root child: SCHED_FIFO must be refused cleanly."""
+    code = (
+        "import os, resource; from gateway import rt; "
+        "resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0)); "
+        "os.setuid(65534) if os.getuid() == 0 else None; "
+        "r = rt.apply(priority=10); "
+        "print(r.applied, len(r.warnings)); print(r.warnings[0] if r.warnings else '')"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
+    if out.returncode != 0:
+        import pytest
+
+        pytest.skip(f"cannot drop privileges here: {out.stderr.strip().splitlines()[-1]}")
+    first, warning = out.stdout.splitlines()[:2]
+    assert first == "[] 1"
+    assert "SCHED_FIFO 10 not permitted" in warning and "\n" not in warning
