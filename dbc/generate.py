@@ -1,7 +1,7 @@
 """Generate quadvote's bench DBC files from one table, so the layouts never drift apart.
 
-    python dbc/generate.py          # rewrites dbc/quadvote.dbc, gateway/data/quadvote.dbc
-                                    # and tests/fixtures/bench16.dbc
+    python dbc/generate.py          # rewrites dbc/quadvote.dbc, gateway/data/quadvote.dbc,
+                                    # tests/fixtures/bench16.dbc and bench16.yaml
 
 The DBC files are the product (users read them, tests load them as fixtures);
 this script only keeps them consistent. ``tests/test_dbc_files.py`` checks that
@@ -77,7 +77,7 @@ def _num(x: float) -> str:
 def _sg(name, start, size, signed, scale, offset, lo, hi, unit, receivers) -> str:
     sign = "-" if signed else "+"
     return (
-        f' SG_ {name} : {start}|{size}@1{sign} ({_num(scale)},{_num(offset)}) '
+        f" SG_ {name} : {start}|{size}@1{sign} ({_num(scale)},{_num(offset)}) "
         f'[{_num(lo)}|{_num(hi)}] "{unit}" {",".join(receivers)}'
     )
 
@@ -100,7 +100,9 @@ def render(variables: tuple[Var, ...], db_name: str, title: str) -> str:
     # --- reset command
     reset_sigs = [_sg("QV_ResetAll", 0, 1, False, 1, 0, 0, 1, "", ["QUADVOTE"])]
     for v, var in enumerate(variables):
-        reset_sigs.append(_sg(f"QV_Reset_{var.name}", v + 1, 1, False, 1, 0, 0, 1, "", ["QUADVOTE"]))
+        reset_sigs.append(
+            _sg(f"QV_Reset_{var.name}", v + 1, 1, False, 1, 0, 0, 1, "", ["QUADVOTE"])
+        )
     reset_len = (len(reset_sigs) + 7) // 8
     bo.append(f"BO_ {RESET_ID} QV_Reset: {reset_len} MAINT\n" + "\n".join(reset_sigs))
     cm.append(
@@ -124,8 +126,18 @@ def render(variables: tuple[Var, ...], db_name: str, title: str) -> str:
                 f"BO_ {fid} {msg}: 4 {node}\n"
                 + "\n".join(
                     [
-                        _sg(f"{node}_Value", 0, 16, True, var.scale, 0, var.minimum,
-                            var.maximum, var.unit, ["QUADVOTE"]),
+                        _sg(
+                            f"{node}_Value",
+                            0,
+                            16,
+                            True,
+                            var.scale,
+                            0,
+                            var.minimum,
+                            var.maximum,
+                            var.unit,
+                            ["QUADVOTE"],
+                        ),
                         _sg(f"{node}_Valid", 16, 1, False, 1, 0, 0, 1, "", ["QUADVOTE"]),
                         _sg(f"{node}_Counter", 20, 4, False, 1, 0, 0, 15, "", ["QUADVOTE"]),
                     ]
@@ -133,9 +145,12 @@ def render(variables: tuple[Var, ...], db_name: str, title: str) -> str:
             )
             cm.append(f'CM_ BU_ {node} "{var.source.capitalize()} {n} ({var.title}, lane {n}).";')
             cm.append(f'CM_ BO_ {fid} "{var.title.capitalize()}, sensor lane {n}.";')
-            cm.append(f'CM_ SG_ {fid} {node}_Value "{var.title.capitalize()} measured by lane {n}.";')
             cm.append(
-                f'CM_ SG_ {fid} {node}_Valid "Input validity of lane {n} (sensor self-monitoring).";'
+                f'CM_ SG_ {fid} {node}_Value "{var.title.capitalize()} measured by lane {n}.";'
+            )
+            cm.append(
+                f'CM_ SG_ {fid} {node}_Valid "Input validity of lane {n} '
+                f'(sensor self-monitoring).";'
             )
             cm.append(f'CM_ SG_ {fid} {node}_Counter "Rolling counter, +1 per frame.";')
             ba.append(f'BA_ "GenMsgCycleTime" BO_ {fid} {CYCLE_MS};')
@@ -146,10 +161,21 @@ def render(variables: tuple[Var, ...], db_name: str, title: str) -> str:
         fid = output_id(v)
         p = var.name
         sigs = [
-            _sg(f"{p}_Voted", 0, 16, True, var.scale, 0, var.minimum, var.maximum, var.unit,
-                ["FCC"]),
-            _sg(f"{p}_Faded", 16, 16, True, var.scale, 0, var.minimum, var.maximum, var.unit,
-                ["FCC"]),
+            _sg(
+                f"{p}_Voted", 0, 16, True, var.scale, 0, var.minimum, var.maximum, var.unit, ["FCC"]
+            ),
+            _sg(
+                f"{p}_Faded",
+                16,
+                16,
+                True,
+                var.scale,
+                0,
+                var.minimum,
+                var.maximum,
+                var.unit,
+                ["FCC"],
+            ),
             _sg(f"{p}_Quality", 32, 3, False, 1, 0, 0, 4, "", ["FCC"]),
         ]
         bits = [(f"{p}_Valid{i}", 35 + i) for i in (1, 2, 3, 4)]
@@ -228,11 +254,34 @@ def render(variables: tuple[Var, ...], db_name: str, title: str) -> str:
         *[
             f"\t{x}"
             for x in (
-                "NS_DESC_", "CM_", "BA_DEF_", "BA_", "VAL_", "CAT_DEF_", "CAT_", "FILTER",
-                "BA_DEF_DEF_", "EV_DATA_", "ENVVAR_DATA_", "SGTYPE_", "SGTYPE_VAL_",
-                "BA_DEF_SGTYPE_", "BA_SGTYPE_", "SIG_TYPE_REF_", "VAL_TABLE_", "SIG_GROUP_",
-                "SIG_VALTYPE_", "SIGTYPE_VALTYPE_", "BO_TX_BU_", "BA_DEF_REL_", "BA_REL_",
-                "BA_DEF_DEF_REL_", "BU_SG_REL_", "BU_EV_REL_", "BU_BO_REL_", "SG_MUL_VAL_",
+                "NS_DESC_",
+                "CM_",
+                "BA_DEF_",
+                "BA_",
+                "VAL_",
+                "CAT_DEF_",
+                "CAT_",
+                "FILTER",
+                "BA_DEF_DEF_",
+                "EV_DATA_",
+                "ENVVAR_DATA_",
+                "SGTYPE_",
+                "SGTYPE_VAL_",
+                "BA_DEF_SGTYPE_",
+                "BA_SGTYPE_",
+                "SIG_TYPE_REF_",
+                "VAL_TABLE_",
+                "SIG_GROUP_",
+                "SIG_VALTYPE_",
+                "SIGTYPE_VALTYPE_",
+                "BO_TX_BU_",
+                "BA_DEF_REL_",
+                "BA_REL_",
+                "BA_DEF_DEF_REL_",
+                "BU_SG_REL_",
+                "BU_EV_REL_",
+                "BU_BO_REL_",
+                "SG_MUL_VAL_",
             )
         ],
         "",
@@ -265,6 +314,59 @@ def render(variables: tuple[Var, ...], db_name: str, title: str) -> str:
     return "\n".join(parts)
 
 
+def _params_yaml(var: Var, rate_hz: int) -> list[str]:
+    """Inline voter parameters scaled to the variable's span (NOTES.md schema)."""
+    span = var.maximum - var.minimum
+
+    def g(x: float) -> str:
+        return f"{x:.6g}"
+
+    return [
+        f"      rate_hz: {rate_hz}",
+        "      flagged: {window_cycles: 10, min_valid_cycles: 8}",
+        f"      range: {{lower: {g(var.minimum + 0.1 * span)},"
+        f" upper: {g(var.maximum - 0.1 * span)}, persistence_s: 0.2}}",
+        f"      miscompare: {{instant_threshold: {g(0.02 * span)},"
+        f" persistent_on: {g(0.015 * span)}, persistent_off: {g(0.01 * span)}, filter_tau_s: 2.0}}",
+        "      oscillation: {band_low_rad_s: 4.0, band_high_rad_s: 49.0,"
+        f" amplitude_threshold: {g(0.01 * span)}, window_s: 2.0, confirm_s: 1.0}}",
+        f"      split: {{small_threshold: {g(0.002 * span)}, large_threshold: {g(0.02 * span)},"
+        " persistence_s: 0.5}",
+        "      consolidation: {healing_s: 10.0, persistence_s: 0.0}",
+        "      fading: {transition_s: 0.5}",
+    ]
+
+
+def render_config(variables: tuple[Var, ...], dbc: str, title: str) -> str:
+    """A gateway config for ``variables`` (the benchmark's 16-variable config)."""
+    lines = [
+        f"# {title}",
+        "# Generated by dbc/generate.py (inline voter parameters scaled to each signal's span).",
+        f"dbc: {dbc}",
+        "bus: {interface: virtual, channel: quadvote-bench16}",
+        "rate_hz: 100",
+        "mode: timer",
+        "status: QV_Status",
+        "reset: {message: QV_Reset, signal: QV_ResetAll}",
+        "variables:",
+    ]
+    for var in variables:
+        lines += [f"  - name: {var.name}", "    timeout_s: 0.03", "    sensors:"]
+        for n in (1, 2, 3, 4):
+            node = f"{var.name}_{n}"
+            lines.append(
+                f"      - {{message: {node}_Data, value: {node}_Value, validity: {node}_Valid}}"
+            )
+        lines += [f"    output: {{message: {var.name}_Vote}}", "    reset:"]
+        lines += [
+            "      - {message: QV_Reset, signal: QV_ResetAll}",
+            f"      - {{message: QV_Reset, signal: QV_Reset_{var.name}}}",
+            "    params:",
+            *_params_yaml(var, 100),
+        ]
+    return "\n".join(lines) + "\n"
+
+
 def outputs() -> dict[Path, str]:
     """Each generated file and its text."""
     bench = render(VARS[:3], "quadvote", "quadvote bench database: three quadruplex variables.")
@@ -273,6 +375,9 @@ def outputs() -> dict[Path, str]:
         ROOT / "dbc" / "quadvote.dbc": bench,
         ROOT / "gateway" / "data" / "quadvote.dbc": bench,
         ROOT / "tests" / "fixtures" / "bench16.dbc": bench16,
+        ROOT / "tests" / "fixtures" / "bench16.yaml": render_config(
+            VARS, "bench16.dbc", "quadvote benchmark: 16 voted variables at 100 Hz."
+        ),
     }
 
 

@@ -74,7 +74,7 @@ class BusStats:
 
 def bus_kwargs(
     interface: str,
-    channel: str,
+    channel: str | int,
     *,
     fd: bool = False,
     options: dict[str, Any] | None = None,
@@ -113,7 +113,7 @@ def _describe(exc: BaseException) -> str:
 
 def open_bus(
     interface: str,
-    channel: str,
+    channel: str | int,
     *,
     fd: bool = False,
     options: dict[str, Any] | None = None,
@@ -164,10 +164,13 @@ class GatewayBus:
         *,
         name: str = "bus",
         clock: Callable[[], float] = time.monotonic,
+        speed: float = 1.0,
     ) -> None:
         self._opener = opener
         self.name = name
         self.clock = clock
+        #: clock seconds per real second (the demo's ``--speed``): waits last (remaining / speed)
+        self.speed = speed
         self.stats = BusStats()
         self.bus: can.BusABC | None = bus if bus is not None else opener()
         self._fileno: int | None = self._fileno_of(self.bus)
@@ -179,18 +182,20 @@ class GatewayBus:
     def open(
         cls,
         interface: str,
-        channel: str,
+        channel: str | int,
         *,
         fd: bool = False,
         options: dict[str, Any] | None = None,
         can_filters: Sequence[dict[str, Any]] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        speed: float = 1.0,
     ) -> GatewayBus:
         """Open ``interface``/``channel`` (BusError if missing) and remember how to reopen."""
 
         def opener() -> can.BusABC:
             return open_bus(interface, channel, fd=fd, options=options, can_filters=can_filters)
 
-        return cls(opener, name=f"{interface}:{channel}")
+        return cls(opener, name=f"{interface}:{channel}", clock=clock, speed=speed)
 
     @staticmethod
     def _fileno_of(bus: can.BusABC | None) -> int | None:
@@ -288,7 +293,7 @@ class GatewayBus:
         just sleeps to the deadline (reconnecting is the caller's business, see
         :meth:`maybe_reconnect`). Returns the number of frames appended.
         """
-        remaining = deadline - self.clock()
+        remaining = (deadline - self.clock()) / self.speed
         if self.bus is None:
             if remaining > 0:
                 time.sleep(remaining)

@@ -84,9 +84,7 @@ class BusConfig:
     channel: str | int = "vcan0"
     fd: bool = False
     bitrate: int | None = None
-    options: Mapping[str, Any] = dataclasses.field(
-        default_factory=lambda: MappingProxyType({})
-    )
+    options: Mapping[str, Any] = dataclasses.field(default_factory=lambda: MappingProxyType({}))
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``can.Bus`` (never relying on can.conf, CAN-PITFALLS 7)."""
@@ -320,9 +318,7 @@ def _reset_ref(s: Section) -> SignalRef:
     return ref
 
 
-def _reset_sources(
-    s: Section, key: str, default: tuple[SignalRef, ...]
-) -> tuple[SignalRef, ...]:
+def _reset_sources(s: Section, key: str, default: tuple[SignalRef, ...]) -> tuple[SignalRef, ...]:
     """``reset``: a {message, signal} mapping, a list of them, or null for none."""
     if not s.has(key):
         return default
@@ -333,8 +329,7 @@ def _reset_sources(
         if not value:
             raise s.fail(key, "must list at least one {message, signal} (or be null)", value)
         return tuple(
-            _reset_ref(Section(v, f"{s.key_path(key)}[{j}]", s.source))
-            for j, v in enumerate(value)
+            _reset_ref(Section(v, f"{s.key_path(key)}[{j}]", s.source)) for j, v in enumerate(value)
         )
     return (_reset_ref(s.section(key)),)
 
@@ -355,9 +350,7 @@ def _status(top: Section) -> StatusConfig | None:
         if explicit and names.raw(role) is None:
             continue
         name = _name(names, role) if explicit else f"{prefix}_{suffix}"
-        signals.append(
-            OutputSignal(role, None, name, False, explicit, names.key_path(role))
-        )
+        signals.append(OutputSignal(role, None, name, False, explicit, names.key_path(role)))
     names.done()
     s.done()
     return StatusConfig(message, tuple(signals), "status")
@@ -414,9 +407,7 @@ def _sensor(s: Section, default_timeout: float, rate: float) -> SensorConfig:
 def _check_timeout(s: Section, key: str, timeout: float, rate: float) -> None:
     period = 1.0 / rate
     if timeout < period * (1 - 1e-9):
-        raise s.fail(
-            key, f"must be at least one cycle ({period:g} s at rate_hz {rate:g})", timeout
-        )
+        raise s.fail(key, f"must be at least one cycle ({period:g} s at rate_hz {rate:g})", timeout)
 
 
 def _params(s: Section, source: str, base: Path, rate: float) -> tuple[Params, str]:
@@ -455,13 +446,14 @@ def _variable(
     )
     seen: dict[tuple[str, str], str] = {}
     for sensor in sensors:
-        for sig in (sensor.value, sensor.validity):
+        for role, sig in (("value", sensor.value), ("validity", sensor.validity)):
+            key = f"{sensor.key}.{role}"
             if (sensor.message, sig) in seen:
                 raise ConfigError(
-                    f"{source}: {sensor.key}: signal {sensor.message}.{sig} is also used by "
+                    f"{source}: {key}: signal {sensor.message}.{sig} is also "
                     f"{seen[sensor.message, sig]}"
                 )
-            seen[sensor.message, sig] = sensor.key
+            seen[sensor.message, sig] = key
     output = _output(s.section("output", {}), name)
     params, where = _params(s, source, base, rate)
     var_reset = _reset_sources(s, "reset", reset)

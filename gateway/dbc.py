@@ -38,7 +38,9 @@ def frame_key(frame_id: int, extended: bool) -> int:
 
 
 def format_id(message: Message) -> str:
-    return f"0x{message.frame_id:08X}x" if message.is_extended_frame else f"0x{message.frame_id:03X}"
+    return (
+        f"0x{message.frame_id:08X}x" if message.is_extended_frame else f"0x{message.frame_id:03X}"
+    )
 
 
 def load_dbc(path: str | Path) -> Database:
@@ -162,11 +164,14 @@ class _Checker:
         msg = find_message(self.db, name)
         if msg is None:
             self.report.error(
-                key, f"message {name!r} is not in {self.config.dbc.name}{_suggest(name, self.names)}"
+                key,
+                f"message {name!r} is not in {self.config.dbc.name}{_suggest(name, self.names)}",
             )
             return None
         if msg.is_container or msg.is_multiplexed():
-            self.report.error(key, f"message {name!r} is multiplexed or a container (not supported)")
+            self.report.error(
+                key, f"message {name!r} is multiplexed or a container (not supported)"
+            )
             return None
         self.frame_length(key, msg)
         return msg
@@ -238,7 +243,11 @@ class _Checker:
                     f"{_suggest(spec.name, names)}",
                 )
             return None
-        if spec.role in ("voted", "faded"):
+        if sig.is_float:
+            self.report.error(
+                spec.key, f"signal {sig.name} is an IEEE float; outputs must be scaled integers"
+            )
+        elif spec.role in ("voted", "faded"):
             # the voted value starts at 0.0 before the first valid sample
             need_lo, need_hi = min(lower, 0.0), max(upper, 0.0)
             wlo, whi = width_limits(sig)
@@ -259,7 +268,9 @@ class _Checker:
             self.integer_signal(spec.key, sig, 0, 4, "the quality")
         elif spec.role == "counter":
             if not is_integer_signal(sig) or sig.is_signed:
-                self.report.error(spec.key, f"signal {sig.name} must be an unsigned integer counter")
+                self.report.error(
+                    spec.key, f"signal {sig.name} must be an unsigned integer counter"
+                )
         elif not (sig.length == 1 and is_integer_signal(sig) and not sig.is_signed):
             self.report.error(
                 spec.key, f"signal {sig.name} must be a 1-bit unsigned signal for {spec.role}"
@@ -270,8 +281,9 @@ class _Checker:
         rest = [s.name for s in msg.signals if s.name not in mapped]
         if rest:
             self.report.warn(
-                key, f"signals of {msg.name} not filled by quadvote (sent as 0 or their "
-                f"initial value): {', '.join(rest)}"
+                key,
+                f"signals of {msg.name} not filled by quadvote (sent as 0 or their "
+                f"initial value): {', '.join(rest)}",
             )
 
     # -- the whole config ------------------------------------------------------------
@@ -334,7 +346,7 @@ class _Checker:
                 continue
             key = frame_key(msg.frame_id, msg.is_extended_frame)
             if key in outputs:
-                other_name, other_key = outputs[key]
+                other_key = outputs[key][1]
                 self.report.error(
                     f"{out.key}.message",
                     f"{msg.name} ({format_id(msg)}) is already the output of {other_key}",
@@ -364,8 +376,7 @@ class _Checker:
                 if key in outputs:
                     self.report.error(
                         f"{st.key}.message",
-                        f"{msg.name} ({format_id(msg)}) is already the output of "
-                        f"{outputs[key][1]}",
+                        f"{msg.name} ({format_id(msg)}) is already the output of {outputs[key][1]}",
                     )
                 outputs[key] = (msg.name, f"{st.key}.message")
                 mapped = {}
@@ -376,7 +387,9 @@ class _Checker:
                             self.signal(spec.key, msg, spec.name)
                         continue
                     if not is_integer_signal(sig) or sig.is_signed:
-                        self.report.error(spec.key, f"signal {sig.name} must be an unsigned integer")
+                        self.report.error(
+                            spec.key, f"signal {sig.name} must be an unsigned integer"
+                        )
                     mapped[sig.name] = spec.key
                 if not mapped:
                     self.report.error(

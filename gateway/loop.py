@@ -12,6 +12,9 @@ every persistence and healing time, follows the wall of the slot grid:
   sensors' frames arrive right at the slot boundary with jitter, a slot may
   fall back to its deadline and the next one step on its frames soon after:
   the count of steps stays exact, only that pair is closer than a period.
+  Frames that arrive after a slot's step wait for the next slot's frames (or
+  its deadline): stepping on them at once at the slot start would lock the
+  loop into voting one period late.
 
 In a slot, frames are fed to the pipeline as they arrive (a ``select`` on the
 bus, or the virtual bus's blocking ``recv``; see :mod:`gateway.bus`), each
@@ -254,6 +257,9 @@ class Loop:
     # -- the loop ---------------------------------------------------------------------
     def run(self, duration: float | None = None) -> LoopStats:
         """Run until stopped (or ``duration`` seconds); returns the statistics."""
+        from gateway.rt import set_timer_slack
+
+        set_timer_slack()
         period = self.settings.period_s
         start = self.clock()
         end = math.inf if duration is None else start + duration
@@ -312,6 +318,12 @@ class Loop:
                     missed = math.floor((done - deadline) / period) + 1
                     self.stats.overruns += 1
                     self.stats.missed_deadlines += missed
+                    log.debug(
+                        "overrun in slot %d: work ended %.3f ms past the deadline, %d skipped",
+                        self.stats.slots,
+                        (done - deadline) * 1e3 / self.bus.speed,
+                        missed,
+                    )
                     deadline += missed * period
         finally:
             self.running.clear()
@@ -326,14 +338,13 @@ class Loop:
         for msg in result.frames:
             if self.bus.send(msg, budget_end):
                 self.stats.frames_out += 1
+        if last_in > -math.inf:  # newest input frame -> last output frame sent
+            self.stats.latency_s.append(self.clock() - last_in)
         divisor = self.settings.status_divisor
         if divisor and self.stats.steps % divisor == 0:
             frame = self.pipeline.status_frame(self.counters())
             if frame is not None and self.bus.send(frame, budget_end):
                 self.stats.status_frames += 1
-        sent = self.clock()
-        if last_in > -math.inf:
-            self.stats.latency_s.append(sent - last_in)
         if result.events:
             self.stats.events += len(result.events)
             if self.record is not None:
@@ -393,6 +404,9 @@ class Loop:
             self.notifier.ready(self.status_text())
             return
         kept = carry_state(self.pipeline.bank, self.names, new.pipeline.bank, new.names)
+        take_over = getattr(new.pipeline, "take_over", None)
+        if take_over is not None:  # samples, pending resets, fault history of kept variables
+            take_over(self.pipeline)
         self.pipeline, self.settings, self.names = new.pipeline, new.settings, list(new.names)
         self.bus.set_filters(self.pipeline.can_filters())
         self.stats.reloads += 1
@@ -409,10 +423,11 @@ class Loop:
         """Loop and bus counters for the status frame (names of config.STATUS_ROLES)."""
         b = self.bus.stats
         c = self.stats.counters()
+        error_frames = int(getattr(self.pipeline.stats, "error_frames", 0))
         c.update(
             cycles=self.stats.steps,
-            tx_errors=b.send_dropped,
-            bus_errors=b.recv_errors + b.disconnects + b.send_dropped,
+            tx_errors=b.enobufs + b.send_timeouts + b.send_dropped,
+            bus_errors=error_frames + b.recv_errors + b.disconnects,
             mode=MODES.index(self.settings.mode),
         )
         c.update({f"bus_{k}": v for k, v in b.as_dict().items()})

@@ -22,6 +22,8 @@ log = logging.getLogger(__name__)
 #: <sys/mman.h> on Linux
 MCL_CURRENT = 1
 MCL_FUTURE = 2
+#: <linux/prctl.h>
+PR_SET_TIMERSLACK = 29
 
 
 @dataclass
@@ -72,6 +74,20 @@ def lock_memory(result: RtResult) -> None:
         )
     else:
         result.applied.append("mlockall")
+
+
+def set_timer_slack(ns: int = 1) -> bool:
+    """Shrink this thread's timer slack (Linux default 50 us) so that waits end on time.
+
+    The loop's waits (``select``, a lock with a timeout) would otherwise end up
+    to 50 us late; SCHED_FIFO threads have no slack anyway. Unprivileged, per
+    thread: the loop calls it from its own thread. False where not available.
+    """
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return bool(libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0)
+    except (OSError, AttributeError):
+        return False
 
 
 def set_affinity(cpus: Iterable[int], result: RtResult) -> None:

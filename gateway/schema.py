@@ -78,17 +78,17 @@ class Section:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(key, "must be a number", value)
-        value = float(value)
+        raw, value = value, float(value)
         if not math.isfinite(value):
-            raise self.fail(key, "must be finite", value)
+            raise self.fail(key, "must be finite", raw)
         if gt is not None and not value > gt:
-            raise self.fail(key, f"must be greater than {gt:g}", value)
+            raise self.fail(key, f"must be greater than {gt:g}", raw)
         if ge is not None and not value >= ge:
-            raise self.fail(key, f"must be at least {ge:g}", value)
+            raise self.fail(key, f"must be at least {ge:g}", raw)
         if lt is not None and not value < lt:
-            raise self.fail(key, f"must be less than {lt:g}", value)
+            raise self.fail(key, f"must be less than {lt:g}", raw)
         if le is not None and not value <= le:
-            raise self.fail(key, f"must be at most {le:g}", value)
+            raise self.fail(key, f"must be at most {le:g}", raw)
         return value
 
     def integer(

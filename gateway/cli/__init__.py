@@ -23,6 +23,8 @@ SUBCOMMANDS: dict[str, str] = {
     "vote": "vote",
     "check-config": "check_config",
     "faults": "faults",
+    "run": "run",
+    "demo": "demo",
 }
 
 

@@ -38,7 +38,8 @@ def run(args: argparse.Namespace) -> int:
     sensors = {s.message for v in config.variables for s in v.sensors}
     status = ""
     if config.status is not None:
-        status = f", status {config.status.message} ({format_id(db.get_message_by_name(config.status.message))})"
+        msg = db.get_message_by_name(config.status.message)
+        status = f", status {msg.name} ({format_id(msg)})"
     warn = f", {len(report.warnings)} warning(s)" if report.warnings else ""
     print(
         f"{config.source}: OK: {len(config.variables)} variable(s) "

@@ -308,6 +308,18 @@ class VoterBank:
         self._sync_flags()
 
     # -- the cycle --------------------------------------------------------------
+    def run(self, values, validities, reset) -> list[VoterOutput]:
+        """Step once per cycle of a recorded run: (n, B, 4), (n, B, 4), (n, B).
+
+        For a one-lane bank (n, 4), (n, 4) and (n,) are accepted too.
+        """
+        n = len(values)
+        b = self.lanes
+        x = np.asarray(values, dtype=np.float64).reshape(n, b, 4)
+        v = np.asarray(validities, dtype=bool).reshape(n, b, 4)
+        r = np.asarray(reset, dtype=bool).reshape(n, b)
+        return [self.step(x[k], v[k], r[k]) for k in range(n)]
+
     def step(self, values, validities, reset) -> VoterOutput:
         """One execution cycle of every lane (docs/voter.md, steps 1 to 10).
 

@@ -1,0 +1,419 @@
+"""DBC decoding of input frames and encoding of output, status and (simulated) sensor frames.
+
+All bit packing goes through cantools. Values are checked here, before
+cantools sees them: every value is converted to the signal's raw integer and
+clamped to both the bit width and the DBC's ``[min|max]`` (a clamp is counted,
+never silent), NaN is replaced by the last good value (and counted). Only then
+is the message packed, with ``scaling=False``: the raw integers are already
+inside their bit width, so nothing can overflow into a neighbouring signal
+(cantools #786) and cantools' own per-call ``strict`` checks, which cost more
+than the rest of a cycle's encoding, would only repeat ours (the tests run the
+strict check on the same data to prove it).
+
+Decoding always passes ``decode_choices=False`` (numbers, never
+``NamedSignalValue``) and checks the payload length first.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from operator import itemgetter
+from typing import Any
+
+import can
+import numpy as np
+from cantools.database.can import Database, Message, Signal
+
+from gateway.config import WRAPPING_STATUS, GatewayConfig, VariableConfig
+from gateway.dbc import find_signal, is_integer_signal, physical_limits, raw_limits
+from gateway.errors import InputError
+
+_EPS = 1e-6
+
+
+@dataclass(frozen=True)
+class RawSpec:
+    """How one signal turns a physical value into a raw value that is safe to pack."""
+
+    name: str
+    scale: float
+    offset: float
+    raw_lo: float
+    raw_hi: float
+    is_float: bool
+
+    @classmethod
+    def of(cls, sig: Signal) -> RawSpec:
+        scale, offset = float(sig.conversion.scale), float(sig.conversion.offset)
+        lo, hi = physical_limits(sig)
+        if sig.is_float:
+            return cls(sig.name, 1.0, 0.0, lo, hi, True)
+        wlo, whi = raw_limits(sig)
+        a, b = (lo - offset) / scale, (hi - offset) / scale
+        a, b = min(a, b), max(a, b)
+        rlo = max(wlo, math.ceil(a - _EPS))
+        rhi = min(whi, math.floor(b + _EPS))
+        return cls(sig.name, scale, offset, float(rlo), float(rhi), False)
+
+    def raw(self, value: float) -> tuple[int | float, bool]:
+        """The raw value and whether it had to be clamped (NaN: the clamped 0)."""
+        if self.is_float:
+            r = value
+        else:
+            r = round((value - self.offset) / self.scale) if math.isfinite(value) else math.nan
+        bad = r != r  # NaN
+        if bad:
+            r = 0.0
+        c = min(max(r, self.raw_lo), self.raw_hi)
+        out = c if self.is_float else int(c)
+        return out, bad or c != r
+
+    def physical(self, raw: float) -> float:
+        return raw * self.scale + self.offset
+
+
+def constant_fill(message: Message, skip: set[str]) -> dict[str, int | float]:
+    """Raw values for the signals quadvote does not fill: the DBC initial value, else 0.
+
+    Either is clamped into the signal's limits (a signal specified [1|7] gets 1).
+    """
+    out: dict[str, int | float] = {}
+    for sig in message.signals:
+        if sig.name in skip:
+            continue
+        spec = RawSpec.of(sig)
+        initial = sig.raw_initial if sig.raw_initial is not None else 0
+        out[sig.name] = min(max(initial, spec.raw_lo), spec.raw_hi)
+        if not spec.is_float:
+            out[sig.name] = int(out[sig.name])
+    return out
+
+
+def make_frame(message: Message, data: bytes) -> can.Message:
+    """A python-can frame for a DBC message (id type and FD flag from the DBC)."""
+    fd = message.is_fd or len(data) > 8
+    return can.Message(
+        arbitration_id=message.frame_id,
+        is_extended_id=message.is_extended_frame,
+        data=data,
+        is_fd=fd,
+        bitrate_switch=fd,
+        check=False,
+    )
+
+
+def decode(message: Message, data: bytes | bytearray) -> dict[str, float]:
+    """Decode a payload of exactly the DBC length into numbers (no choices)."""
+    return message.decode(bytes(data), decode_choices=False, scaling=True, allow_excess=False)  # type: ignore[return-value]
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+class _ScalarColumn:
+    """One per-variable physical output (voted or faded), vectorised over variables."""
+
+    def __init__(self, specs: Sequence[RawSpec | None]) -> None:
+        self.present = np.array([s is not None for s in specs], dtype=bool)
+        ok = [s if s is not None else RawSpec("", 1.0, 0.0, 0.0, 0.0, False) for s in specs]
+        self.scale = np.array([s.scale for s in ok])
+        self.offset = np.array([s.offset for s in ok])
+        self.lo = np.array([s.raw_lo for s in ok])
+        self.hi = np.array([s.raw_hi for s in ok])
+        self.last = np.clip(np.rint(-self.offset / self.scale), self.lo, self.hi)
+
+    def raw(self, x: np.ndarray) -> tuple[np.ndarray, int]:
+        """Raw values of every variable (float array of whole numbers) and how many were
+        clamped or NaN (NaN is replaced by the variable's previous raw value)."""
+        r = np.rint((x - self.offset) / self.scale)
+        nan = np.isnan(r)
+        n_nan = 0
+        if nan.any():
+            n_nan = int(np.count_nonzero(nan & self.present))
+            r = np.where(nan, self.last, r)
+        c = np.clip(r, self.lo, self.hi)
+        n = n_nan + int(np.count_nonzero((c != r) & self.present))
+        self.last = c
+        return c, n
+
+
+def packer(message: Message):
+    """A function raw-dict -> payload for ``message``: cantools' compiled codec of the message.
+
+    ``Message.encode`` spends most of its time converting values we have already
+    converted and checked; this packs with the same compiled bitstruct formats
+    (what ``cantools.database.utils.encode_data`` does after its conversion
+    loop). It is verified against ``Message.encode`` on two probe payloads here;
+    if the cantools internals ever differ, ``Message.encode`` is used instead.
+    """
+
+    def slow(d: dict) -> bytes:
+        return message.encode(d, scaling=False, strict=False)
+
+    codecs = getattr(message, "_codecs", None)
+    try:
+        formats = codecs["formats"]  # type: ignore[index]
+        if codecs["multiplexers"]:  # type: ignore[index]
+            return slow
+        big, little, length = formats.big_endian, formats.little_endian, message.length
+
+        def fast(d: dict) -> bytes:
+            u = int.from_bytes(big.pack(d), "big") | int.from_bytes(little.pack(d), "little")
+            return u.to_bytes(length, "big")
+
+        for pick in (0, 1):
+            probe = {}
+            for sig in message.signals:
+                spec = RawSpec.of(sig)
+                probe[sig.name] = spec.raw_hi if pick else spec.raw_lo
+                if not spec.is_float:
+                    probe[sig.name] = int(probe[sig.name])
+            if fast(probe) != slow(probe):
+                return slow
+        return fast
+    except Exception:  # cantools internals changed: stay on the public API
+        return slow
+
+
+#: column layout of the output matrix: per-variable roles, then 4 columns per lane role
+_SCALAR_COLS = (
+    "voted",
+    "faded",
+    "quality",
+    "split_suspected",
+    "split_confirmed",
+    "reset",
+    "counter",
+)
+_LANE_COLS = ("valid", "flagged", "range", "miscompare", "osc", "osc_possible", "inst")
+
+
+def _column(role: str, lane: int | None) -> int:
+    if lane is None:
+        return _SCALAR_COLS.index(role)
+    return len(_SCALAR_COLS) + 4 * _LANE_COLS.index(role) + lane
+
+
+_NCOLS = len(_SCALAR_COLS) + 4 * len(_LANE_COLS)
+
+
+@dataclass
+class _OutputPlan:
+    message: Message
+    const: dict[str, int | float]
+    names: tuple[str, ...]  # the signals filled from the output matrix ...
+    pick: Any  # ... and an itemgetter of their columns
+    pack: Any
+    counter_mod: int
+
+
+class OutputEncoder:
+    """Encodes the output frame of every variable from one :class:`VoterOutput`.
+
+    Everything looked up by name is looked up here, once. :meth:`encode` builds
+    one (variables x columns) integer matrix with numpy (raw values, clamped and
+    counted), then per frame one dict and one pack.
+    """
+
+    def __init__(self, config: GatewayConfig, db: Database) -> None:
+        self.plans: list[_OutputPlan] = []
+        voted: list[RawSpec | None] = []
+        faded: list[RawSpec | None] = []
+        qhi: list[int] = []
+        used_lane_roles: set[str] = set()
+        for var in config.variables:
+            msg = db.get_message_by_name(var.output.message)
+            sig = {}
+            for s in var.output.signals:
+                found = find_signal(msg, s.name)
+                if found is not None:
+                    sig[s.role, s.lane] = found
+            voted.append(RawSpec.of(sig["voted", None]))
+            faded.append(RawSpec.of(sig["faded", None]) if ("faded", None) in sig else None)
+            qhi.append(int(RawSpec.of(sig["quality", None]).raw_hi))
+            used_lane_roles |= {role for (role, lane) in sig if lane is not None}
+            names = tuple(s.name for s in sig.values())
+            cols = [_column(role, lane) for (role, lane) in sig]
+            counter = sig.get(("counter", None))
+            self.plans.append(
+                _OutputPlan(
+                    message=msg,
+                    const=constant_fill(msg, set(names)),
+                    names=names,
+                    pick=itemgetter(*cols),  # >= 6 columns: voted, quality, valid x4
+                    pack=packer(msg),
+                    counter_mod=(1 << counter.length) if counter is not None else 1,
+                )
+            )
+        self._voted = _ScalarColumn(voted)
+        self._faded = _ScalarColumn(faded)
+        self._qhi = np.array(qhi)
+        self._mod = np.array([p.counter_mod for p in self.plans])
+        self._lane_roles = [r for r in _LANE_COLS if r in used_lane_roles]
+        self._matrix = np.zeros((len(self.plans), _NCOLS), dtype=np.int64)
+        self.clamped = 0  # values clamped into their signal (or NaN replaced)
+        self.counter = 0
+
+    def encode(self, out: Any, reset: np.ndarray) -> list[can.Message]:
+        """One frame per variable, in config order."""
+        m = self._matrix
+        rv, n1 = self._voted.raw(np.asarray(out.voted, dtype=float))
+        rf, n2 = self._faded.raw(np.asarray(out.faded, dtype=float))
+        q = np.asarray(out.quality)
+        qc = np.clip(q, 0, self._qhi)
+        self.clamped += n1 + n2 + int(np.count_nonzero(qc != q))
+        m[:, 0] = rv
+        m[:, 1] = rf
+        m[:, 2] = qc
+        m[:, 3] = out.split_suspected
+        m[:, 4] = out.split_confirmed
+        m[:, 5] = reset
+        m[:, 6] = self.counter % self._mod
+        self.counter += 1
+        base = len(_SCALAR_COLS)
+        for role in self._lane_roles:
+            j = base + 4 * _LANE_COLS.index(role)
+            m[:, j : j + 4] = getattr(out, role)
+        frames = []
+        for p, row in zip(self.plans, m.tolist(), strict=True):
+            d = dict(zip(p.names, p.pick(row), strict=True))
+            d.update(p.const)
+            frames.append(make_frame(p.message, p.pack(d)))
+        return frames
+
+
+class StatusEncoder:
+    """The gateway status frame: counters saturate at their signal's maximum, the cycle wraps."""
+
+    def __init__(self, config: GatewayConfig, db: Database) -> None:
+        assert config.status is not None
+        self.message = db.get_message_by_name(config.status.message)
+        self.fields: list[tuple[str, str, int, int, bool]] = []
+        used: set[str] = set()
+        for spec in config.status.signals:
+            sig = find_signal(self.message, spec.name)
+            if sig is None:
+                continue
+            r = RawSpec.of(sig)
+            self.fields.append(
+                (spec.role, sig.name, int(r.raw_lo), int(r.raw_hi), spec.role in WRAPPING_STATUS)
+            )
+            used.add(sig.name)
+        self.const = constant_fill(self.message, used)
+        self._pack = packer(self.message)
+
+    def encode(self, values: Mapping[str, int]) -> can.Message:
+        d = dict(self.const)
+        for role, name, lo, hi, wraps in self.fields:
+            x = int(values.get(role, 0))
+            d[name] = lo + (x - lo) % (hi - lo + 1) if wraps else min(max(x, lo), hi)
+        return make_frame(self.message, self._pack(d))
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+class InputEncoder:
+    """Builds the four sensor frames of a variable: simulated sensors, tests, the demo.
+
+    A lane's validity is sent as the first of its ``valid_values`` (1) or as a value
+    outside them (0). A signal whose name ends in ``Counter`` rolls by one per call.
+    Values outside the signal's limits, and NaN marked valid, are refused: a
+    simulation must not send what a real sensor cannot.
+    """
+
+    def __init__(self, config: GatewayConfig, db: Database) -> None:
+        self.config = config
+        self._plans: list[list[tuple[Message, list[tuple[int, RawSpec, Signal, tuple]]]]] = []
+        self._const: dict[str, dict[str, int | float]] = {}
+        self._counters: dict[str, tuple[str, int]] = {}
+        self._count: dict[str, int] = {}
+        for var in config.variables:
+            groups: dict[str, list] = {}
+            messages: dict[str, Message] = {}
+            for lane, sensor in enumerate(var.sensors):
+                msg = db.get_message_by_name(sensor.message)
+                messages[msg.name] = msg
+                vsig = msg.get_signal_by_name(sensor.value)
+                qsig = msg.get_signal_by_name(sensor.validity)
+                ok = sensor.valid_values[0]
+                lo, hi = physical_limits(qsig)
+                bad = next(
+                    (int(x) for x in range(int(lo), int(hi) + 1) if x not in sensor.valid_values),
+                    0,
+                )
+                groups.setdefault(msg.name, []).append((lane, RawSpec.of(vsig), qsig, (ok, bad)))
+            plan = []
+            for name, fields in groups.items():
+                msg = messages[name]
+                plan.append((msg, fields))
+                if name not in self._const:
+                    counter = next(
+                        (
+                            s
+                            for s in msg.signals
+                            if s.name.lower().endswith("counter") and is_integer_signal(s)
+                        ),
+                        None,
+                    )
+                    skip = {counter.name} if counter is not None else set()
+                    self._const[name] = constant_fill(msg, skip)
+                    if counter is not None:
+                        self._counters[name] = (counter.name, 1 << counter.length)
+                    self._count[name] = 0
+            self._plans.append(plan)
+
+    def index(self, variable: int | str) -> int:
+        if isinstance(variable, int):
+            return variable
+        return [v.name for v in self.config.variables].index(self.config.variable(variable).name)
+
+    def encode(
+        self,
+        variable: int | str,
+        values: Sequence[float],
+        validities: Sequence[bool] = (True, True, True, True),
+    ) -> list[can.Message]:
+        """The frames carrying lanes 1..4 of ``variable`` (one per distinct message)."""
+        v = self.index(variable)
+        var: VariableConfig = self.config.variables[v]
+        frames = []
+        for msg, fields in self._plans[v]:
+            d = dict(self._const[msg.name])
+            for lane, spec, qsig, (ok, bad) in fields:
+                x = float(values[lane])
+                valid = bool(validities[lane])
+                if math.isnan(x):
+                    if valid:
+                        raise InputError(
+                            f"{var.name} lane {lane + 1}: NaN cannot be sent as a valid sample"
+                        )
+                    x = spec.physical(min(max(0, spec.raw_lo), spec.raw_hi))
+                raw, clamped = spec.raw(x)
+                if clamped:
+                    lo, hi = spec.physical(spec.raw_lo), spec.physical(spec.raw_hi)
+                    raise InputError(
+                        f"{var.name} lane {lane + 1}: {x:g} does not fit signal {spec.name} "
+                        f"({min(lo, hi):g}..{max(lo, hi):g})"
+                    )
+                d[spec.name] = raw
+                d[qsig.name] = ok if valid else bad
+            if msg.name in self._counters:
+                name, mod = self._counters[msg.name]
+                d[name] = self._count[msg.name] % mod
+                self._count[msg.name] += 1
+            frames.append(make_frame(msg, msg.encode(d, scaling=False, strict=False)))
+        return frames
+
+
+def encode_inputs(
+    config: GatewayConfig,
+    db: Database,
+    variable: int | str,
+    values: Sequence[float],
+    validities: Sequence[bool] = (True, True, True, True),
+) -> list[can.Message]:
+    """One-off :meth:`InputEncoder.encode` (build an InputEncoder to send many)."""
+    return InputEncoder(config, db).encode(variable, values, validities)

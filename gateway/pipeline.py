@@ -1,0 +1,362 @@
+"""Frames in, one voter bank step, frames out: the part of the gateway that has no clock.
+
+The loop (``gateway.loop``) and log replay both drive a :class:`Pipeline`:
+``feed(frame, t)`` for every received frame, ``ready(t)`` in frame-triggered
+mode, ``step(t)`` once per cycle. ``t`` is always the caller's clock (monotonic
+live, the log's time in replay), never ``msg.timestamp`` (wall clock on
+socketcan, CAN-PITFALLS 2).
+
+Cost per frame: one dict lookup by (id, id type) and one cantools decode; the
+route of every input id (which variable, which lane, which signal names) is
+built once here. Nothing the bus delivers can raise out of :meth:`feed`: bad
+frames are counted in :class:`PipelineStats` and leave the sensor's previous
+sample in place (it then ages into its timeout, i.e. a missing sample).
+
+Sensor timeout: at ``step(t)`` a lane whose newest accepted frame is older than
+its ``timeout_s`` (``t - t_last > timeout_s``), or that never sent one, has
+input validity 0 for the cycle.
+
+Reset: a Reset frame whose signal is non-zero sets Reset for the next step of
+every variable it is a source of; the step consumes it (one cycle per frame).
+
+Fault events: each step's :class:`VoterOutput` is compared with the previous
+one (the first with the power-on state: all valid, no fault) and every change
+becomes a :class:`FaultEvent`; ``reset`` events have state ``applied``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import can
+import numpy as np
+from cantools.database.can import Database
+
+from gateway import codec
+from gateway.config import GatewayConfig
+from gateway.dbc import frame_key, require_valid
+from gateway.errors import ConfigError
+
+#: linux/can/error.h: error class bits in the arbitration id of an error frame
+CAN_ERR_BUSOFF = 0x00000040
+CAN_ERR_RESTARTED = 0x00000100
+
+#: per-signal fault kinds compared between steps (VoterOutput attribute = kind)
+SIGNAL_KINDS = ("flagged", "range", "miscompare", "osc_possible", "osc")
+VARIABLE_KINDS = ("split_suspected", "split_confirmed")
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """A fault declared or cleared, a validity lost or restored, or a Reset applied."""
+
+    t: float  # the caller's clock at the step
+    variable: str
+    signal: int | None  # 1..4, None for per-variable kinds
+    kind: str  # flagged, range, miscompare, osc_possible, osc, split_*, valid, reset
+    state: str  # declared/cleared; lost/restored for valid; applied for reset
+
+
+@dataclass
+class PipelineStats:
+    """Counters since start (never reset by the pipeline; the status frame reports them)."""
+
+    frames: int = 0  # every frame fed
+    accepted: int = 0  # decoded into a sample or a Reset
+    unknown_id: int = 0
+    bad_length: int = 0
+    undecodable: int = 0
+    remote: int = 0
+    error_frames: int = 0
+    bus_off: int = 0  # bus-off reports seen
+    restarted: int = 0  # controller restarts after bus-off seen
+    steps: int = 0
+    timeouts: int = 0  # lane-cycles voted as input validity 0 because of a timeout
+    resets: int = 0  # steps with Reset applied to at least one variable
+    out_of_range_encode: int = 0  # output values clamped into their signal (or NaN replaced)
+
+    @property
+    def rejected(self) -> int:
+        """Frames of ours that could not be used: wrong length, undecodable, remote."""
+        return self.bad_length + self.undecodable + self.remote
+
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class StepResult:
+    output: Any  # gateway.voter.VoterOutput
+    frames: list[can.Message]
+    events: list[FaultEvent]
+    reset: np.ndarray  # (V,) bool: Reset applied this step
+
+
+@dataclass(frozen=True)
+class _Route:
+    """What one input frame id feeds: decoded by ``message``."""
+
+    message: Any  # cantools Message
+    length: int
+    lanes: tuple[tuple[int, int, str, str, frozenset[int]], ...]  # (var, lane, value, validity, ok)
+    resets: tuple[tuple[str, tuple[int, ...]], ...]  # (signal, variables it resets)
+
+
+class Pipeline:
+    """Decode -> sample table -> one bank step -> encode, plus timeouts and fault events."""
+
+    def __init__(self, config: GatewayConfig, db: Database, bank: Any | None = None) -> None:
+        from gateway.voter import VoterBank
+
+        self.report = require_valid(config, db)  # a Pipeline never runs on a bad config
+        self.config = config
+        self.db = db
+        n = len(config.variables)
+        if bank is None:
+            bank = VoterBank([v.params for v in config.variables])
+        elif bank.lanes != n:
+            raise ConfigError(
+                f"{config.source}: the voter bank has {bank.lanes} lanes for {n} variables"
+            )
+        self.bank = bank
+        self.stats = PipelineStats()
+        self.names = tuple(v.name for v in config.variables)
+
+        # sample table: newest accepted sample of each lane
+        self.values = np.full((n, 4), np.nan)
+        self.validity = np.zeros((n, 4), dtype=bool)
+        self.t_last = np.full((n, 4), -np.inf)
+        self.fresh = np.zeros((n, 4), dtype=bool)
+        self.timeout = np.array([[s.timeout_s for s in v.sensors] for v in config.variables])
+        self._n_fresh = 0
+        self._n_lanes = 4 * n
+        self._reset_next = np.zeros(n, dtype=bool)
+        self.bus_off = False  # the controller reported bus-off and has not recovered
+
+        self._routes = self._build_routes()
+        self._outputs = codec.OutputEncoder(config, db)
+        self._status = codec.StatusEncoder(config, db) if config.status is not None else None
+        self._prev = _initial_output(n)
+        self._last_output: Any = None
+
+    # -- construction ------------------------------------------------------------
+    def _build_routes(self) -> dict[int, _Route]:
+        lanes: dict[int, list] = {}
+        resets: dict[int, dict[str, list[int]]] = {}
+        messages: dict[int, Any] = {}
+        for v, var in enumerate(self.config.variables):
+            for i, sensor in enumerate(var.sensors):
+                msg = self.db.get_message_by_name(sensor.message)
+                key = frame_key(msg.frame_id, msg.is_extended_frame)
+                messages[key] = msg
+                lanes.setdefault(key, []).append(
+                    (v, i, sensor.value, sensor.validity, frozenset(sensor.valid_values))
+                )
+            for ref in var.reset:
+                msg = self.db.get_message_by_name(ref.message)
+                key = frame_key(msg.frame_id, msg.is_extended_frame)
+                messages[key] = msg
+                resets.setdefault(key, {}).setdefault(ref.signal, []).append(v)
+        return {
+            key: _Route(
+                message=msg,
+                length=msg.length,
+                lanes=tuple(lanes.get(key, ())),
+                resets=tuple((s, tuple(vs)) for s, vs in resets.get(key, {}).items()),
+            )
+            for key, msg in messages.items()
+        }
+
+    def can_filters(self) -> list[dict[str, Any]]:
+        """python-can filters for every input and Reset id (kernel filtering, CAN-PITFALLS 5).
+
+        On socketcan error frames still arrive (they follow the error mask, not these
+        filters); interfaces that filter in Python (``virtual``) drop them too.
+        """
+        out = []
+        for route in self._routes.values():
+            m = route.message
+            ext = m.is_extended_frame
+            out.append(
+                {
+                    "can_id": m.frame_id,
+                    "can_mask": 0x1FFFFFFF if ext else 0x7FF,
+                    "extended": ext,
+                }
+            )
+        return out
+
+    # -- frames in ----------------------------------------------------------------
+    def feed(self, msg: can.Message, t: float) -> None:
+        """Take one received frame; never raises for anything the bus can deliver."""
+        st = self.stats
+        st.frames += 1
+        if msg.is_error_frame:
+            st.error_frames += 1
+            err = msg.arbitration_id
+            if err & CAN_ERR_BUSOFF:
+                st.bus_off += 1
+                self.bus_off = True
+            if err & CAN_ERR_RESTARTED:
+                st.restarted += 1
+                self.bus_off = False
+            return
+        if msg.is_remote_frame:
+            st.remote += 1
+            return
+        route = self._routes.get(
+            msg.arbitration_id | 0x80000000 if msg.is_extended_id else msg.arbitration_id
+        )
+        if route is None:
+            st.unknown_id += 1
+            return
+        data = msg.data
+        if data is None or len(data) != route.length:
+            st.bad_length += 1
+            return
+        try:
+            decoded = route.message.decode(
+                bytes(data), decode_choices=False, scaling=True, allow_excess=False
+            )
+        except Exception:  # cantools raises DecodeError, ValueError, bitstruct errors...
+            st.undecodable += 1
+            return
+        st.accepted += 1
+        self.bus_off = False  # frames arrive: the controller is bus-on
+        for v, i, value, validity, ok in route.lanes:
+            self.values[v, i] = decoded[value]
+            self.validity[v, i] = decoded[validity] in ok
+            self.t_last[v, i] = t
+            if not self.fresh[v, i]:
+                self.fresh[v, i] = True
+                self._n_fresh += 1
+        for signal, variables in route.resets:
+            if decoded[signal]:
+                for v in variables:
+                    self._reset_next[v] = True
+
+    def ready(self, t: float) -> bool:
+        """Frame-triggered mode: every lane not timed out has a sample newer than the last step.
+
+        False while nothing fresh has arrived (then the timer fallback steps).
+        """
+        if self._n_fresh == 0:
+            return False
+        if self._n_fresh == self._n_lanes:
+            return True
+        waiting = ~self.fresh & (t - self.t_last <= self.timeout)
+        return not bool(waiting.any())
+
+    # -- the cycle ------------------------------------------------------------------
+    def inputs(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(values, validities, reset) for a step at ``t`` (timeouts applied)."""
+        alive = (t - self.t_last) <= self.timeout
+        return self.values.copy(), self.validity & alive, self._reset_next.copy()
+
+    def step(self, t: float) -> StepResult:
+        """Step the bank once on the newest samples; encode the outputs; diff the faults."""
+        values, valid, reset = self.inputs(t)
+        timed_out = int(np.count_nonzero(self.validity & ~valid))
+        out = self.bank.step(values, valid, reset)
+        self.fresh[:] = False
+        self._n_fresh = 0
+        self._reset_next[:] = False
+        st = self.stats
+        st.steps += 1
+        st.timeouts += timed_out
+        any_reset = bool(reset.any())
+        if any_reset:
+            st.resets += 1
+        before = self._outputs.clamped
+        frames = self._outputs.encode(out, reset)
+        st.out_of_range_encode += self._outputs.clamped - before
+        events = self._events(t, out, reset if any_reset else None)
+        self._last_output = out
+        return StepResult(out, frames, events, reset)
+
+    def _events(self, t: float, out: Any, reset: np.ndarray | None) -> list[FaultEvent]:
+        prev = self._prev
+        events: list[FaultEvent] = []
+        names = self.names
+        if reset is not None:
+            for v in np.flatnonzero(reset).tolist():
+                events.append(FaultEvent(t, names[v], None, "reset", "applied"))
+        cur: dict[str, np.ndarray] = {}
+        for kind in ("valid", *SIGNAL_KINDS):
+            a = np.asarray(getattr(out, kind), dtype=bool)
+            cur[kind] = a
+            changed = a != prev[kind]
+            if changed.any():
+                on, off = ("restored", "lost") if kind == "valid" else ("declared", "cleared")
+                for v, i in zip(*np.nonzero(changed), strict=True):
+                    state = on if a[v, i] else off
+                    events.append(FaultEvent(t, names[v], int(i) + 1, kind, state))
+        for kind in VARIABLE_KINDS:
+            a = np.asarray(getattr(out, kind), dtype=bool)
+            cur[kind] = a
+            changed = a != prev[kind]
+            if changed.any():
+                for v in np.flatnonzero(changed).tolist():
+                    state = "declared" if a[v] else "cleared"
+                    events.append(FaultEvent(t, names[v], None, kind, state))
+        self._prev = {k: a.copy() for k, a in cur.items()}
+        return events
+
+    # -- status -----------------------------------------------------------------------
+    def status_values(self, counters: Mapping[str, int] | None = None) -> dict[str, int]:
+        """The status frame's values: the pipeline's own, overridden by the caller's counters.
+
+        Roles (config.STATUS_ROLES): cycles, overruns, late_cycles, bus_errors,
+        frames_rejected, tx_errors, bus_off, mode, min_quality.
+        """
+        st = self.stats
+        out = self._last_output
+        values = {
+            "cycles": st.steps,
+            "bus_errors": st.error_frames,
+            "frames_rejected": st.rejected,
+            "bus_off": int(self.bus_off),
+            "mode": int(self.config.mode == "frame"),
+            "min_quality": int(np.min(out.quality)) if out is not None else 0,
+        }
+        if counters:
+            values.update(counters)
+        return values
+
+    def status_frame(self, counters: Mapping[str, int] | None = None) -> can.Message | None:
+        """The status/heartbeat frame (None when the config names no status message)."""
+        if self._status is None:
+            return None
+        return self._status.encode(self.status_values(counters))
+
+    # -- reload -------------------------------------------------------------------------
+    def take_over(self, old: Pipeline) -> None:
+        """Continue from ``old`` (SIGHUP reload): samples, pending resets and fault history
+        of every variable with the same name and sensors; the bank state is the caller's
+        business (``VoterBank.state``), as is keeping the old pipeline on a bad config.
+        """
+        old_index = {name: v for v, name in enumerate(old.names)}
+        for v, var in enumerate(self.config.variables):
+            w = old_index.get(var.name)
+            if w is None or old.config.variables[w].sensors != var.sensors:
+                continue
+            self.values[v] = old.values[w]
+            self.validity[v] = old.validity[w]
+            self.t_last[v] = old.t_last[w]
+            self.fresh[v] = old.fresh[w]
+            self._reset_next[v] = old._reset_next[w]
+            for kind, a in old._prev.items():
+                self._prev[kind][v] = a[w]
+        self._n_fresh = int(np.count_nonzero(self.fresh))
+        self.bus_off = old.bus_off
+
+
+def _initial_output(n: int) -> dict[str, np.ndarray]:
+    """The voter's power-on state (docs/voter.md): all valid, no fault indicated."""
+    prev = {kind: np.zeros((n, 4), dtype=bool) for kind in SIGNAL_KINDS}
+    prev["valid"] = np.ones((n, 4), dtype=bool)
+    for kind in VARIABLE_KINDS:
+        prev[kind] = np.zeros(n, dtype=bool)
+    return prev

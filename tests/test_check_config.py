@@ -1,0 +1,266 @@
+"""Checks of a config against its DBC, and ``quadvote check-config`` exit codes."""
+
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+from gwkit import BENCH16_YAML, BENCH_DBC, BENCH_YAML, bench_dict, write_config
+
+from gateway.cli import main
+from gateway.config import load_config
+from gateway.dbc import check, load_dbc, require_valid
+from gateway.errors import DbcError
+
+
+def report_for(tmp_path: Path, data: dict):
+    cfg = load_config(write_config(tmp_path, data))
+    return check(cfg, load_dbc(cfg.dbc))
+
+
+def errors(tmp_path: Path, data: dict) -> list[str]:
+    return [str(p) for p in report_for(tmp_path, data).errors]
+
+
+def test_shipped_configs_are_clean() -> None:
+    for path in (BENCH_YAML, BENCH16_YAML, Path("gateway/data/demo.yaml")):
+        cfg = load_config(path)
+        report = check(cfg, load_dbc(cfg.dbc))
+        assert report.errors == [] and report.warnings == [], (path, report)
+
+
+@pytest.mark.parametrize(
+    ("edit", "pattern"),
+    [
+        (
+            lambda d: d["variables"][1]["sensors"][2].update(value="PITCH_RATE_3_Valu"),
+            r"^variables\[1\]\.sensors\[2\]\.value: signal 'PITCH_RATE_3_Valu' is not in message "
+            r"PITCH_RATE_3_Data \(did you mean 'PITCH_RATE_3_Value'\?\)$",
+        ),
+        (
+            lambda d: d["variables"][0]["sensors"][0].update(message="AOA_1_Date"),
+            r"^variables\[0\]\.sensors\[0\]\.message: message 'AOA_1_Date' is not in "
+            r"quadvote\.dbc \(did you mean 'AOA_1_Data'\?\)$",
+        ),
+        (
+            lambda d: d["variables"][0]["output"].update(message="AOA_Vot"),
+            r"^variables\[0\]\.output\.message: message 'AOA_Vot' is not in",
+        ),
+        (
+            lambda d: d["variables"][0]["output"].update(faded="AOA_Fade"),
+            r"^variables\[0\]\.output\.faded: signal 'AOA_Fade' is not in message AOA_Vote",
+        ),
+        (
+            lambda d: d["variables"][0]["output"].update(
+                quality="AOA_Voted", voted="AOA_Faded", faded=None
+            ),
+            r"^variables\[0\]\.output\.quality: signal AOA_Voted must be an unscaled integer",
+        ),
+        (
+            lambda d: d["variables"][0]["output"].update(
+                split_confirmed="AOA_Counter", counter=None
+            ),
+            r"^variables\[0\]\.output\.split_confirmed: signal AOA_Counter must be a 1-bit",
+        ),
+        (
+            lambda d: d["variables"][0]["output"].update(reset="AOA_Valid1"),
+            r"^variables\[0\]\.output\.valid\[0\]: signal AOA_Valid1 is also "
+            r"variables\[0\]\.output\.reset$",
+        ),
+        (
+            lambda d: d["variables"][0]["output"].update(message="AOA_1_Data"),
+            r"^variables\[0\]\.output\.message: AOA_1_Data is sent by quadvote but is also an "
+            r"input \(variables\[0\]\.sensors\[0\]\)$",
+        ),
+        (
+            lambda d: d["variables"][1]["output"].update(message="AOA_Vote", prefix="AOA"),
+            r"^variables\[1\]\.output\.message: AOA_Vote \(0x300\) is already the output of "
+            r"variables\[0\]\.output\.message$",
+        ),
+        (
+            lambda d: d.update(status="AOA_Vote"),
+            r"^status\.message: AOA_Vote \(0x300\) is already the output of variables\[0\]",
+        ),
+        (
+            lambda d: d.update(status="QV_Reset"),
+            r"^status\.message: QV_Reset is sent by quadvote but is also an input",
+        ),
+        (
+            lambda d: d.update(status={"message": "QV_Status", "signals": {"overruns": "QV_Ovr"}}),
+            r"^status\.signals\.overruns: signal 'QV_Ovr' is not in message QV_Status "
+            r"\(did you mean 'QV_Overruns'\?\)$",
+        ),
+        (
+            lambda d: d["variables"][2]["reset"][1].update(signal="QV_Reset_AIRSPED"),
+            r"^variables\[2\]\.reset\[1\]\.signal: signal 'QV_Reset_AIRSPED' is not in message "
+            r"QV_Reset \(did you mean 'QV_Reset_AIRSPEED'\?\)$",
+        ),
+        (
+            lambda d: d["variables"][0]["sensors"][1].update(
+                validity="AOA_2_Value", value="AOA_2_Counter"
+            ),
+            r"^variables\[0\]\.sensors\[1\]\.validity: signal AOA_2_Value must be an unscaled",
+        ),
+        (
+            lambda d: d["variables"][0]["sensors"][1].update(valid_values=[3]),
+            r"^variables\[0\]\.sensors\[1\]\.valid_values: signal AOA_2_Valid \(0\.\.1\) can never",
+        ),
+    ],
+)
+def test_errors_name_the_key(tmp_path: Path, edit, pattern: str) -> None:
+    data = bench_dict()
+    edit(data)
+    found = errors(tmp_path, data)
+    assert any(re.search(pattern, e) for e in found), found
+
+
+def test_value_signal_must_hold_the_range_limits(tmp_path: Path) -> None:
+    data = bench_dict()
+    # AOA_1_Value: 16 bit, 0.01 deg -> +-327.67; the voter's limits beyond that
+    data["variables"][0]["params"] = _aoa_params(lower=-400.0, upper=45.0)
+    found = errors(tmp_path, data)
+    assert any(
+        e.startswith(
+            "variables[0].sensors[0].value: signal AOA_1_Value can carry -327.68..327.67 "
+            "only; the voter's range limits of AOA are -400..45"
+        )
+        for e in found
+    ), found
+
+
+def test_dbc_range_narrower_than_limits_is_a_warning(tmp_path: Path) -> None:
+    data = bench_dict()
+    data["variables"][0]["params"] = _aoa_params(lower=-100.0, upper=45.0)  # DBC [-90|90]
+    report = report_for(tmp_path, data)
+    texts = [str(w) for w in report.warnings]
+    assert any("specified [-90|90] in the DBC, narrower" in w for w in texts), texts
+
+
+def test_timeout_warnings(tmp_path: Path) -> None:
+    data = bench_dict()
+    data["variables"][0]["timeout_s"] = 0.5
+    data["variables"][1]["sensors"][0]["timeout_s"] = 0.005 * 2 + 0.001  # >= a cycle: ok
+    texts = [str(w) for w in report_for(tmp_path, data).warnings]
+    assert any(
+        t.startswith("variables[0].sensors[0].timeout_s: 0.5 s is more than 10 cycles")
+        for t in texts
+    ), texts
+
+
+def test_fd_message_needs_fd_bus(tmp_path: Path) -> None:
+    dbc = tmp_path / "fd.dbc"
+    text = BENCH_DBC.read_text().replace(
+        "BO_ 768 AOA_Vote: 8 QUADVOTE", "BO_ 768 AOA_Vote: 12 QUADVOTE"
+    )
+    dbc.write_text(text)
+    data = bench_dict()
+    data["dbc"] = str(dbc)
+    found = errors(tmp_path, data)
+    assert any(
+        e == "variables[0].output.message: message AOA_Vote (12 bytes) needs a CAN FD bus "
+        "(bus.fd: true)"
+        for e in found
+    ), found
+    data["bus"]["fd"] = True
+    assert errors(tmp_path, data) == []
+
+
+def test_duplicate_frame_ids_in_the_dbc(tmp_path: Path) -> None:
+    dbc = tmp_path / "dup.dbc"
+    dbc.write_text(BENCH_DBC.read_text().replace("BO_ 258 AOA_2_Data", "BO_ 257 AOA_2_Data"))
+    data = bench_dict()
+    data["dbc"] = str(dbc)
+    cfg = load_config(write_config(tmp_path, data))
+    with pytest.raises(DbcError):
+        require_valid(cfg, load_dbc(cfg.dbc))
+
+
+def test_bad_dbc_file(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.dbc"
+    bad.write_text('VERSION ""\nBO_ 1 X: 8 Y\n SG_ a : 0|8@1+ (1,0) [0|1 "" Z\n')
+    with pytest.raises(DbcError, match=r"bad\.dbc: cannot load the DBC: .*Invalid syntax"):
+        load_dbc(bad)
+    with pytest.raises(DbcError, match=r"nope\.dbc: no such DBC file"):
+        load_dbc(tmp_path / "nope.dbc")
+
+
+def test_require_valid_raises_the_first_error(tmp_path: Path) -> None:
+    data = bench_dict()
+    data["variables"][0]["sensors"][0]["value"] = "X"
+    data["variables"][0]["sensors"][1]["value"] = "Y"
+    cfg = load_config(write_config(tmp_path, data))
+    with pytest.raises(
+        DbcError,
+        match=r"gw\.yaml: variables\[0\]\.sensors\[0\]\.value: .*"
+        r"\(and 1 more\)$",
+    ):
+        require_valid(cfg, load_dbc(cfg.dbc))
+
+
+# ------------------------------------------------------------------------------ the CLI
+
+
+def test_cli_ok(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check-config", str(BENCH_YAML)]) == 0
+    out = capsys.readouterr()
+    lines = out.out.strip().splitlines()
+    assert len(lines) == 1
+    assert lines[0].endswith(
+        "OK: 3 variable(s) (AOA, PITCH_RATE, AIRSPEED), 12 input frames, "
+        "status QV_Status (0x3F0), socketcan vcan0, 100 Hz timer mode"
+    )
+    assert out.err == ""
+
+
+def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = bench_dict()
+    data["variables"][1]["sensors"][2]["value"] = "PITCH_RATE_3_Valu"
+    path = write_config(tmp_path, data)
+    assert main(["check-config", str(path)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == (
+        f"error: {path}: variables[1].sensors[2].value: signal 'PITCH_RATE_3_Valu' is not in "
+        f"message PITCH_RATE_3_Data (did you mean 'PITCH_RATE_3_Value'?)"
+    )
+    assert err[-1] == f"error: {path}: 1 error"
+
+
+def test_cli_config_error_and_missing_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = bench_dict()
+    data["rate_hz"] = "x"
+    assert main(["check-config", str(write_config(tmp_path, data))]) == 2
+    assert "rate_hz: must be a number" in capsys.readouterr().err
+    assert main(["check-config", str(tmp_path / "none.yaml")]) == 2
+    assert "none.yaml: cannot read" in capsys.readouterr().err
+
+
+def test_cli_warnings_and_strict(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = bench_dict()
+    data["variables"][0]["timeout_s"] = 0.5
+    path = write_config(tmp_path, data)
+    assert main(["check-config", str(path)]) == 0
+    out = capsys.readouterr()
+    assert "warning:" in out.err and "4 warning(s)" in out.out
+    assert main(["check-config", "--strict", str(path)]) == 1
+
+
+def test_cli_missing_dbc(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = bench_dict()
+    shutil.copy(BENCH_DBC, tmp_path / "q.dbc")
+    data["dbc"] = "q.dbc"
+    assert main(["check-config", str(write_config(tmp_path, data))]) == 0
+    (tmp_path / "q.dbc").unlink()
+    assert main(["check-config", str(tmp_path / "gw.yaml")]) == 2
+    assert "q.dbc: no such DBC file" in capsys.readouterr().err
+
+
+def _aoa_params(lower: float, upper: float) -> dict:
+    import yaml
+
+    p = yaml.safe_load((BENCH_YAML.parent / "params" / "aoa.yaml").read_text())
+    p["range"].update(lower=lower, upper=upper)
+    return p

@@ -1,0 +1,185 @@
+"""``quadvote run`` as its own process and ``quadvote demo``: signals, notify, the record."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from gatewaykit import write_config
+
+from gateway.cli import main
+from gateway.record import read_events
+
+QUADVOTE = [sys.executable, "-m", "gateway"]
+
+
+class Notify:
+    """A real NOTIFY_SOCKET for a child process."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.path = str(tmp / "notify.sock")
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(self.path)
+        self.seen: list[str] = []
+
+    def wait_for(self, prefix: str, timeout: float = 20.0) -> str:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self.sock.settimeout(max(0.01, end - time.monotonic()))
+            try:
+                text = self.sock.recv(4096).decode()
+            except TimeoutError:
+                break
+            self.seen.append(text)
+            if any(line.startswith(prefix) for line in text.splitlines()):
+                return text
+        raise AssertionError(f"no {prefix!r} from the gateway; got {self.seen}")
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def start(config: Path, notify: Notify, *extra: str) -> subprocess.Popen[str]:
+    env = {k: v for k, v in os.environ.items() if k not in ("JOURNAL_STREAM", "STATE_DIRECTORY")}
+    env.update(NOTIFY_SOCKET=notify.path, WATCHDOG_USEC="200000")
+    return subprocess.Popen(
+        [*QUADVOTE, "run", "-c", str(config), *extra],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def test_run_notifies_pings_and_stops_on_sigterm(tmp_path: Path) -> None:
+    record = tmp_path / "rec.sqlite"
+    config = write_config(tmp_path, record=str(record))
+    notify = Notify(tmp_path)
+    proc = start(config, notify)
+    try:
+        assert "READY=1" in notify.wait_for("READY=1")
+        notify.wait_for("WATCHDOG=1")
+        notify.wait_for("WATCHDOG=1")  # pinged again ~100 ms later: from the running loop
+        notify.wait_for("STATUS=", timeout=5.0)
+        proc.send_signal(signal.SIGTERM)
+        assert "STOPPING=1" in notify.wait_for("STOPPING=1")
+        _, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        notify.close()
+    assert proc.returncode == 0, err
+    assert "stopped:" in err
+    kinds = [r.kind for r in read_events(record)]
+    assert kinds[0] == "start" and kinds[-1] == "stop"
+
+
+def test_run_sighup_rejects_a_bad_config_and_keeps_running(tmp_path: Path) -> None:
+    config = write_config(tmp_path, record=str(tmp_path / "rec.sqlite"))
+    notify = Notify(tmp_path)
+    proc = start(config, notify)
+    try:
+        notify.wait_for("READY=1")
+        good = config.read_text()
+        config.write_text(good.replace("rate_hz: 100", "rate_hz: fast"))
+        proc.send_signal(signal.SIGHUP)
+        notify.wait_for("RELOADING=1")
+        notify.wait_for("READY=1")  # back to running, on the old config
+        notify.wait_for("WATCHDOG=1")
+        assert proc.poll() is None
+        config.write_text(good.replace("timeout_s: 0.03", "timeout_s: 0.04"))
+        proc.send_signal(signal.SIGHUP)
+        notify.wait_for("RELOADING=1")
+        notify.wait_for("READY=1")
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        notify.close()
+    assert proc.returncode == 0, err
+    rejected = [line for line in err.splitlines() if "reload rejected" in line]
+    assert len(rejected) == 1 and "rate_hz" in rejected[0]
+    assert "reloaded" in err
+    rows = read_events(tmp_path / "rec.sqlite")
+    assert [r.kind for r in rows if r.kind in ("reload", "reload_rejected")] == [
+        "reload_rejected",
+        "reload",
+    ]
+
+
+def test_fault_record_survives_a_restart(tmp_path: Path) -> None:
+    record = tmp_path / "rec.sqlite"
+    config = write_config(tmp_path, record=str(record))
+    for _ in range(2):  # no sensors on the bus: every signal is declared flagged, each run
+        out = subprocess.run(
+            [*QUADVOTE, "run", "-c", str(config), "--duration", "0.3"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert out.returncode == 0, out.stderr
+    rows = read_events(record)
+    assert [r.kind for r in rows].count("start") == 2
+    assert [r.kind for r in rows].count("stop") == 2
+    flagged = [r for r in rows if r.kind == "flagged" and r.state == "declared"]
+    assert len(flagged) == 8  # 4 signals x 2 runs: the first run's faults are still there
+    listed = subprocess.run(
+        [*QUADVOTE, "faults", "--db", str(record)], capture_output=True, text=True, timeout=60
+    )
+    assert listed.returncode == 0 and listed.stdout.count("flagged") == 8
+
+
+def test_run_bad_input_is_one_line_error(tmp_path: Path) -> None:
+    out = subprocess.run(
+        [*QUADVOTE, "run", "-c", str(tmp_path / "missing.yaml")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2 and out.stderr.startswith("error: ")
+    assert len(out.stderr.strip().splitlines()) == 1
+    config = write_config(tmp_path)
+    out = subprocess.run(
+        [*QUADVOTE, "run", "-c", str(config), "--interface", "socketcan", "--channel", "qvno0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2
+    last = out.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: cannot open socketcan channel qvno0")
+    assert "ip link add dev qvno0 type vcan" in last
+
+
+def test_run_logs_for_journald_without_timestamps(tmp_path: Path) -> None:
+    config = write_config(tmp_path)
+    env = dict(os.environ, JOURNAL_STREAM="8:12345")
+    out = subprocess.run(
+        [*QUADVOTE, "run", "-c", str(config), "--duration", "0.1", "--mode", "frame"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
+    assert out.returncode == 0, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert lines and all(line.startswith("<6>quadvote: ") for line in lines)
+    assert "frame mode" in lines[0]
+
+
+def test_demo_plays_the_paper_scenario(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo"]) == 0
+    err = capsys.readouterr().err
+    assert "voted" in err and "quality" in err and "valid" in err
+    table = err[err.index("fault events:") :].splitlines()
+    s2 = [line.split() for line in table if " S2 " in line and "miscompare" in line]
+    assert s2 and s2[0][-1] == "declared"
+    assert 7.0 <= float(s2[0][0]) <= 8.5  # the paper: persistent fault of signal 2 at ~7.6 s
+    assert any(line.split()[-1] == "restored" for line in table if " S2 " in line)

@@ -1,0 +1,46 @@
+"""The shipped DBC files: generated consistently, loadable, realistic."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+
+import cantools
+from gwkit import BENCH16_DBC, BENCH_DBC, ROOT
+
+
+def _generator():
+    spec = importlib.util.spec_from_file_location("dbc_generate", ROOT / "dbc" / "generate.py")
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_committed_files_equal_the_generator() -> None:
+    for path, text in _generator().outputs().items():
+        assert path.read_text() == text, f"{path} is stale: run python dbc/generate.py"
+    assert (ROOT / "gateway" / "data" / "quadvote.dbc").read_bytes() == BENCH_DBC.read_bytes()
+
+
+def test_databases_are_realistic() -> None:
+    for path, n in ((BENCH_DBC, 3), (BENCH16_DBC, 16)):
+        db = cantools.database.load_file(str(path), strict=True)
+        ids = [m.frame_id for m in db.messages]
+        assert len(ids) == len(set(ids)) and all(i <= 0x7FF for i in ids)
+        assert not any(m.is_extended_frame for m in db.messages)
+        assert len(db.messages) == 4 * n + n + 2
+        names = {node.name for node in db.nodes}
+        assert {"QUADVOTE", "MAINT", "FCC", "AOA_1", "AOA_4"} <= names
+        for m in db.messages:
+            assert m.comment and len(m.senders) == 1
+            if m.name != "QV_Reset":
+                assert m.cycle_time in (10, 100)
+        # each sensor lane has its own transmitter
+        lanes = [m for m in db.messages if m.name.endswith("_Data")]
+        assert len({m.senders[0] for m in lanes}) == len(lanes) == 4 * n
+        value = db.get_message_by_name("AOA_2_Data").get_signal_by_name("AOA_2_Value")
+        assert value.is_signed and value.unit == "deg" and value.scale == 0.01
+        quality = db.get_message_by_name("AOA_Vote").get_signal_by_name("AOA_Quality")
+        assert quality.maximum == 4 and quality.choices[4] == "FourSignals"

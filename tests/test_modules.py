@@ -1,0 +1,514 @@
+"""Each module of the paper's section 2 on its own, through the bank's outputs.
+
+Parameters are the paper's (config/paper.yaml, 100 Hz) unless a test says
+otherwise; each test builds the smallest input that isolates one rule.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from voterkit import constant, drive, params
+
+from gateway.voter import VoterBank
+from gateway.voter.sort4 import NETWORK_MIN_LANES, sort4
+
+BASE = (3.4, 3.2, 3.0, 2.9)
+
+
+# -- 2.3.1 flagged faults ------------------------------------------------------------
+
+
+def test_flagged_window_m_of_n():
+    p = params()  # window 10, 8 ones needed
+    n = 40
+    v = np.ones((n, 4), bool)
+    v[5:7, 0] = False  # two invalid in the window: still 8 of 10
+    v[20:23, 1] = False  # three: 7 of 10 -> flagged at the third
+    tr = drive(p, constant(n), v)
+    assert not tr.flagged[:, 0].any()
+    assert list(np.flatnonzero(tr.flagged[:, 1])) == list(range(22, 30))
+    assert not tr.valid[22, 1]
+    # flagged while the three zeros are in the window (cycles 22..29)
+
+
+def test_invalid_sample_is_discarded_and_previous_value_held():
+    p = params()
+    x = constant(6)
+    x[2:4, 0] = 100.0  # garbage carried by a frame whose validity bit is 0
+    v = np.ones((6, 4), bool)
+    v[2:4, 0] = False
+    tr = drive(p, x, v)
+    assert np.allclose(tr.voted, 3.1)
+    assert (tr.quality == 4).all()  # held value still voted, no flagged fault yet
+    assert not tr.inst.any()
+
+
+def test_non_finite_sample_counts_as_invalid():
+    p = params(flagged__window_cycles=3, flagged__min_valid_cycles=3)
+    x = constant(5)
+    x[2, 2] = np.nan
+    x[3, 3] = np.inf
+    tr = drive(p, x)
+    assert tr.flagged[2, 2] and tr.flagged[3, 3]
+    assert np.isfinite(tr.voted).all() and np.isfinite(tr.faded).all()
+
+
+def test_reset_has_no_effect_on_flagged():
+    p = params(consolidation__healing_s=0.0)
+    v = np.ones((20, 4), bool)
+    v[0:20, 3] = False
+    r = np.zeros(20, bool)
+    r[10] = True
+    tr = drive(p, constant(20), v, r)
+    assert tr.flagged[3:, 3].all()
+    assert not tr.valid[10, 3], "Reset cannot make a flagged signal valid"
+
+
+def test_signal_without_any_value_is_flagged():
+    p = params()
+    v = np.ones((5, 4), bool)
+    v[:, 0] = False
+    tr = drive(p, constant(5), v)
+    assert tr.flagged[:, 0].all()
+    assert (tr.quality == 3).all()
+    assert tr.voted[0] == pytest.approx(3.0)  # median of 3.2, 3.0, 2.9
+
+
+# -- 2.3.3 range check ------------------------------------------------------------------
+
+
+def test_out_of_range_held_at_once_declared_after_persistence():
+    p = params(consolidation__healing_s=0.0)  # persistence 0.2 s = 20 cycles
+    x = constant(60)
+    x[10:40, 0] = 12.0
+    tr = drive(p, x)
+    assert (tr.voted[:10] == tr.voted[10]).all(), "the held value keeps voting"
+    assert not tr.range[:30, 0].any()
+    assert tr.range[30:40, 0].all(), "declared 20 cycles after the first out-of-range sample"
+    assert not tr.valid[30, 0]
+    assert not tr.range[40:, 0].any(), "cleared by the first in-range sample"
+    assert tr.valid[40, 0]  # healing 0
+
+
+def test_range_limits_inclusive():
+    p = params()
+    x = constant(40)
+    x[:, 1] = 10.0
+    x[:, 2] = -10.0
+    tr = drive(p, x)
+    assert not tr.range.any()
+
+
+def test_invalid_sample_leaves_range_counter():
+    p = params(range__persistence_s=0.05)  # 5 cycles
+    x = constant(20, (12.0, 3.2, 3.0, 2.9))
+    v = np.ones((20, 4), bool)
+    v[2:4, 0] = False
+    tr = drive(p, x, v)
+    # out-of-range cycles: 0, 1, 4, 5, 6, ... -> the 6th (count 6 > 5) is cycle 7
+    assert list(np.flatnonzero(tr.range[:10, 0])) == [7, 8, 9]
+
+
+def test_reset_clears_range_and_counter():
+    p = params(consolidation__healing_s=0.0)
+    x = constant(80)
+    x[5:, 0] = 12.0  # declared at 25 (20 cycles after the first)
+    r = np.zeros(80, bool)
+    r[40] = True
+    tr = drive(p, x, reset=r)
+    assert tr.range[25:40, 0].all() and not tr.range[:25, 0].any()
+    assert not tr.range[40:61, 0].any()
+    assert tr.valid[40, 0], "Reset restores the validity in its cycle"
+    assert tr.range[61, 0], "counting starts again after Reset: 20 cycles after 41"
+
+
+# -- 2.3.2 miscompare -------------------------------------------------------------------
+
+
+def test_instantaneous_threshold_is_strict_and_declares_nothing():
+    p = params()
+    x = constant(3, (3.4, 3.2, 3.0, 2.9))
+    x[1, 0] = 3.1 + 2.0  # exactly the threshold away from voted(k-1) = 3.1
+    x[2, 0] = 3.1 + 2.001
+    tr = drive(p, x)
+    assert not tr.inst[1, 0]
+    assert tr.inst[2, 0]
+    assert tr.valid[2].all() and tr.quality[2] == 3
+    assert tr.voted[2] == pytest.approx(3.0)
+
+
+def test_instantaneous_disabled_below_three_valid():
+    p = params()
+    v = np.ones((40, 4), bool)
+    v[:, 2:] = False  # only signals 1 and 2 valid
+    x = constant(40)
+    x[20:, 0] = 9.0  # far from voted(k-1)
+    tr = drive(p, x, v)
+    assert not tr.inst.any()
+    assert tr.voted[20] == pytest.approx(0.5 * 9.0 + 0.5 * 3.2)
+
+
+def test_persistent_filter_time_constant_and_hysteresis():
+    # a constant error e: f(k) = e (1 - (1-a)^k); ON when f > 1.5, OFF when f < 1.0
+    p = params(miscompare__instant_threshold=50.0, consolidation__healing_s=0.0)
+    n = 2000
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    x[:1000, 0] = 6.0  # error 3 against the median 3
+    tr = drive(p, x)
+    a = p.derived.miscompare_gain
+    k_on = int(np.ceil(np.log(1 - 1.5 / 3.0) / np.log(1 - a)))
+    t_on = np.flatnonzero(tr.miscompare[:, 0])[0]
+    assert abs(t_on - k_on) <= 1
+    assert tr.miscompare[t_on:1000, 0].all()
+    off = np.flatnonzero(~tr.miscompare[1000:, 0])[0] + 1000
+    # decays from about 3 to below 1.0: tau*ln(3) = 2.2 s, not at 1.5 (hysteresis)
+    assert 1000 + 150 < off < 1000 + 260
+
+
+def test_two_valid_signals_both_fail_and_partner_heals():
+    p = params(consolidation__healing_s=0.5)
+    n = 1800
+    v = np.ones((n, 4), bool)
+    v[:, 2:] = False
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    x[10:400, 0] = 8.0  # signal 1 diverges; only 1 and 2 valid
+    x[400:, :2] = 5.5  # both back to the frozen voted value: the filters decay
+    tr = drive(p, x, v)
+    k = np.flatnonzero(tr.miscompare[:, 0] | tr.miscompare[:, 1])[0]
+    assert tr.miscompare[k, 0] and tr.miscompare[k, 1], "both declared failed at once"
+    assert not tr.valid[k, 0] and not tr.valid[k, 1]
+    assert tr.quality[k] == 0
+    # both heal once neither has its own indication, then after 0.5 s
+    assert tr.valid[-1, :2].all()
+    assert tr.quality[-1] == 2
+
+
+def test_filter_retained_while_flagged():
+    p = params(consolidation__healing_s=0.0, flagged__window_cycles=1, flagged__min_valid_cycles=1)
+    n = 400
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    x[:, 0] = 4.2  # error 1.2 would build up to ON 1.5? no: above OFF, below ON
+    x[100:, 0] = 5.0  # error 2 -> would trip after a while
+    v = np.ones((n, 4), bool)
+    v[100:, 0] = False  # ...but the signal is flagged: its filter is retained
+    tr = drive(p, x, v)
+    assert not tr.miscompare[:, 0].any()
+    assert tr.flagged[100:, 0].all()
+
+
+def test_reset_zeroes_filters_and_clears_miscompare():
+    p = params(consolidation__healing_s=100.0)
+    n = 1200
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    x[:600, 0] = 6.0
+    r = np.zeros(n, bool)
+    r[700] = True
+    tr = drive(p, x, reset=r)
+    assert tr.miscompare[600:700, 0].all()
+    assert not tr.miscompare[700:, 0].any(), "filter zeroed: no indication after Reset"
+    assert tr.valid[700:, 0].all(), "Reset restores the validity at once"
+    assert not tr.inst[700].any()
+
+
+def test_reset_priority_over_retention_clears_inst():
+    p = params()
+    x = constant(5)
+    x[2:, 0] = 9.0
+    r = np.array([0, 0, 0, 1, 0], bool)
+    tr = drive(p, x, reset=r)
+    assert tr.inst[2, 0]
+    assert not tr.inst[3].any(), "Reset disables the instantaneous miscompare"
+    assert tr.used[3, 0]
+
+
+def test_miscompare_disabled_while_split_suspected():
+    p = params(split__persistence_s=5.0, miscompare__instant_threshold=0.5)
+    x = constant(300, (0.0, 0.1, 3.0, 3.1))
+    tr = drive(p, x)
+    assert tr.split_suspected[1:].all()
+    assert not tr.inst[1:].any()
+    assert not tr.miscompare.any()
+
+
+# -- 2.3.4 oscillatory faults -------------------------------------------------------------
+
+
+def _sine(n, rate, amp, w, start=50):
+    t = np.arange(n) / rate
+    s = amp * np.sin(w * (t - start / rate))
+    s[:start] = 0.0
+    return s
+
+
+def test_in_band_oscillation_possible_then_confirmed_and_held():
+    p = params(oscillation__confirm_s=0.5, consolidation__healing_s=0.0)
+    n = 600
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    x[:, 1] += _sine(n, 100, 1.5, 15.0)  # in the 4..49 rad/s band, above 1.0 after filtering
+    tr = drive(p, x)
+    k_poss = np.flatnonzero(tr.osc_possible[:, 1])[0]
+    k_conf = np.flatnonzero(tr.osc[:, 1])[0]
+    assert k_conf == k_poss + 50, "confirmed confirm_s after the possible fault"
+    assert tr.osc_possible[k_poss:k_conf, 1].all()
+    assert tr.valid[k_poss:k_conf, 1].all() and not tr.valid[k_conf, 1]
+    held = tr.outputs[k_poss - 1]
+    assert held is not None
+    # while possible, the last value is held: the voted value does not follow the sine
+    assert np.ptp(tr.voted[k_poss:k_conf]) < 1e-9
+    assert not tr.osc[:, [0, 2, 3]].any()
+
+
+def test_oscillation_of_the_variable_is_not_a_fault():
+    p = params(oscillation__confirm_s=1.0)
+    n = 800
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    for i, lag in enumerate((0, 10, 20, 30)):  # the others start a bit later
+        x[:, i] += _sine(n, 100, 1.5, 15.0, start=50 + lag)
+    tr = drive(p, x)
+    assert not tr.osc.any(), "all four oscillate: the variable itself oscillates"
+    assert tr.osc_possible[:, 0].any(), "the first one is suspected..."
+    assert not tr.osc_possible[-100:].any(), "...and withdrawn when the others oscillate"
+
+
+@pytest.mark.parametrize("w", [1.0, 150.0])
+def test_out_of_band_oscillation_ignored(w):
+    p = params(miscompare__instant_threshold=50.0, miscompare__persistent_on=40.0,
+               miscompare__persistent_off=30.0)  # fmt: skip
+    n = 800
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    x[:, 1] += _sine(n, 100, 2.0, w)
+    tr = drive(p, x)
+    assert not tr.osc_possible.any() and not tr.osc.any()
+
+
+def test_two_valid_one_oscillating_is_not_a_fault():
+    p = params()
+    n = 600
+    v = np.ones((n, 4), bool)
+    v[:, 2:] = False
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    x[:, 1] += _sine(n, 100, 1.5, 15.0)
+    tr = drive(p, x, v)
+    assert not tr.osc_possible.any() and not tr.osc.any()
+
+
+def test_oscillatory_fault_cleared_when_it_stops_and_by_reset():
+    p = params(oscillation__confirm_s=0.2, consolidation__healing_s=0.0)
+    n = 1200
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    x[:, 1] += _sine(n, 100, 1.5, 15.0)
+    x[700:, 1] = 3.0  # stops at 7 s
+    r = np.zeros(n, bool)
+    r[400] = True
+    tr = drive(p, x, reset=r)
+    assert tr.osc[399, 1]
+    assert not tr.osc[400, 1] and not tr.osc_possible[400, 1], "Reset clears it"
+    assert tr.osc[450:700, 1].any(), "still oscillating: detected again"
+    assert not tr.osc[-1, 1] and tr.valid[-1, 1], "cleared once it stops"
+
+
+# -- 2.3.5 split ------------------------------------------------------------------------
+
+
+def test_split_suspected_holds_then_confirmed_fails_all_until_reset():
+    p = params()  # small 0.2, large 2.0, persistence 0.5 s
+    n = 400
+    x = constant(n, (3.0, 3.05, 3.1, 3.0))
+    x[50:, :] = (0.0, 0.1, 3.0, 3.1)  # two pairs 3 apart
+    x[200:, :] = (3.0, 3.0, 3.0, 3.0)  # they agree again: still never healed
+    r = np.zeros(n, bool)
+    r[300] = True
+    tr = drive(p, x, reset=r)
+    assert not tr.split_suspected[:50].any()
+    assert tr.split_suspected[50:100].all()
+    assert (tr.voted[50:100] == tr.voted[49]).all(), "voted value held while suspected"
+    assert (tr.quality[50:100] == 0).all()
+    assert tr.split_confirmed[100:300].all()
+    assert not tr.valid[100:300].any() and (tr.quality[100:300] == 0).all()
+    assert not tr.split_confirmed[300:].any() and tr.valid[300:].all()
+
+
+def test_no_split_when_a_signal_is_invalid():
+    p = params()
+    x = constant(200, (0.0, 0.1, 3.0, 3.1))
+    v = np.ones((200, 4), bool)
+    v[:, 3] = False
+    tr = drive(p, x, v)
+    assert not tr.split_suspected.any() and not tr.split_confirmed.any()
+
+
+def test_no_split_when_pairs_are_not_tight():
+    p = params()
+    x = constant(200, (0.0, 0.5, 3.0, 3.1))  # 0.5 apart > small threshold 0.2
+    tr = drive(p, x)
+    assert not tr.split_suspected.any()
+
+
+# -- 2.4 consolidation ------------------------------------------------------------------
+
+
+def test_healing_time_exact():
+    p = params(consolidation__healing_s=0.3, range__persistence_s=0.0)
+    x = constant(100)
+    x[10:20, 0] = 12.0
+    tr = drive(p, x)
+    assert not tr.valid[10:50, 0].any()
+    assert tr.valid[50:, 0].all(), "valid 30 cycles after the fault went away at cycle 20"
+
+
+def test_consolidation_persistence_delays_the_drop():
+    p = params(consolidation__persistence_s=0.05, range__persistence_s=0.0)
+    x = constant(30)
+    x[10:12, 0] = 12.0  # a 2-cycle fault: shorter than the 5-cycle persistence
+    x[20:30, 0] = 12.0
+    tr = drive(p, x)
+    assert tr.range[10:12, 0].all() and tr.valid[10:20, 0].all()
+    assert tr.valid[20:25, 0].all() and not tr.valid[25:, 0].any()
+
+
+# -- 2.5 vote -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("valid", "expected"),
+    [
+        ((1, 1, 1, 1), 0.5 * 3.0 + 0.5 * 3.2),
+        ((0, 1, 1, 1), 3.0),
+        ((0, 1, 0, 1), 0.5 * 3.2 + 0.5 * 2.9),
+        ((0, 0, 0, 1), 2.9),
+    ],
+)
+def test_median_of_valid_signals(valid, expected):
+    p = params()
+    v = np.tile(np.array(valid, bool), (30, 1))
+    tr = drive(p, constant(30), v)
+    assert tr.voted[-1] == expected
+    assert tr.quality[-1] == sum(valid)
+
+
+def test_frozen_when_no_signal():
+    p = params()
+    v = np.ones((40, 4), bool)
+    v[10:, :] = False
+    tr = drive(p, constant(40), v)
+    assert (tr.quality[13:] == 0).all()
+    assert (tr.voted[13:] == tr.voted[12]).all()
+
+
+def test_sorting_network_matches_sort():
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(4, NETWORK_MIN_LANES * 3))
+    a[:, :5] = np.inf
+    a[1, 7] = a[2, 7]
+    got = np.stack(sort4(a))
+    assert (got == np.sort(a, axis=0)).all()
+
+
+# -- 2.6 fading -------------------------------------------------------------------------
+
+
+def test_fading_eq1_and_restart():
+    p = params(consolidation__healing_s=0.0, fading__transition_s=0.1)  # 10 cycles
+    n = 60
+    x = constant(n)
+    v = np.ones((n, 4), bool)
+    v[10:, 0] = False  # the third zero (cycle 12) flags signal 1: the used set changes
+    tr = drive(p, x, v)
+    k_e = 12
+    assert tr.voted[k_e] == pytest.approx(3.0)
+    w_e = tr.faded[k_e - 1]
+    for j in range(0, 10):
+        r = j * (0.01 / 0.1)
+        assert tr.faded[k_e + j] == tr.voted[k_e + j] * r + w_e * (1 - r)
+    assert (tr.faded[k_e + 10 :] == tr.voted[k_e + 10 :]).all()
+
+
+def test_fading_restarts_on_a_change_mid_transition():
+    p = params(consolidation__healing_s=0.0, fading__transition_s=0.2)
+    n = 80
+    v = np.ones((n, 4), bool)
+    v[10:, 0] = False  # change at 12
+    v[15:, 3] = False  # change at 17, mid-transition
+    tr = drive(p, constant(n), v)
+    w = tr.faded[16]
+    r = 1 * (0.01 / 0.2)
+    assert tr.faded[17] == w
+    assert tr.faded[18] == tr.voted[18] * r + w * (1 - r)
+
+
+def test_reset_makes_faded_equal_voted():
+    p = params(consolidation__healing_s=0.0, fading__transition_s=1.0)
+    v = np.ones((30, 4), bool)
+    v[10:, 0] = False
+    r = np.zeros(30, bool)
+    r[16] = True
+    tr = drive(p, constant(30), v, r)
+    assert tr.faded[15] != tr.voted[15]
+    assert tr.faded[16] == tr.voted[16]
+
+
+# -- the bank --------------------------------------------------------------------------------
+
+
+def test_lanes_are_independent_and_params_per_lane():
+    p1, p2 = params(), params(range__upper=3.3)
+    bank = VoterBank([p1, p2])
+    x = np.tile(np.array(BASE), (2, 1))
+    for _ in range(30):
+        out = bank.step(x, np.ones((2, 4), bool), np.zeros(2, bool))
+    assert out.valid[0].all()
+    assert not out.valid[1, 0], "3.4 is out of range in lane 2 only"
+
+
+def test_state_round_trip_continues_identically():
+    p = params()
+    x = constant(500)
+    x[100:, 1] = np.linspace(3.2, 9.0, 400)
+    a, b = VoterBank(p), VoterBank(p)
+    ones, zero = np.ones((1, 4), bool), np.zeros(1, bool)
+    for k in range(250):
+        a.step(x[k : k + 1], ones, zero)
+    b.state = a.state
+    for k in range(250, 500):
+        oa, ob = a.step(x[k : k + 1], ones, zero), b.step(x[k : k + 1], ones, zero)
+        for name in oa.__dataclass_fields__:
+            assert (getattr(oa, name) == getattr(ob, name)).all(), (k, name)
+
+
+def test_state_take_and_join():
+    p = params()
+    bank = VoterBank(p, lanes=3)
+    x = np.array([BASE, (0, 0, 0, 0), (1, 2, 3, 4)], float)
+    for _ in range(20):
+        bank.step(x, np.ones((3, 4), bool), np.zeros(3, bool))
+    st = bank.state
+    joined = st.join([st.take([2]), st.take([0, 1])])
+    other = VoterBank(p, lanes=3)
+    other.state = joined
+    o = other.step(x[[2, 0, 1]], np.ones((3, 4), bool), np.zeros(3, bool))
+    ref = bank.step(x, np.ones((3, 4), bool), np.zeros(3, bool))
+    assert (o.voted == ref.voted[[2, 0, 1]]).all()
+
+
+def test_state_into_bank_with_other_window_length():
+    bank = VoterBank(params())
+    v = np.ones((1, 4), bool)
+    v[0, 0] = False
+    for _ in range(3):
+        bank.step(np.array([BASE]), v, np.zeros(1, bool))
+    wider = VoterBank(params(flagged__window_cycles=20, flagged__min_valid_cycles=18))
+    wider.state = bank.state
+    out = wider.step(np.array([BASE]), np.ones((1, 4), bool), np.zeros(1, bool))
+    assert out.flagged[0, 0], "the 3 zeros are remembered: 17 ones of 20 < 18"
+    fresh = VoterBank(params(flagged__window_cycles=20, flagged__min_valid_cycles=18))
+    assert not fresh.step(np.array([BASE]), np.ones((1, 4), bool), np.zeros(1, bool)).flagged.any()
+
+
+def test_bad_construction():
+    with pytest.raises(ValueError):
+        VoterBank([])
+    with pytest.raises(ValueError):
+        VoterBank([params()], lanes=2)
+    with pytest.raises(TypeError):
+        VoterBank(["x"])  # type: ignore[list-item]

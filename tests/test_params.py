@@ -1,0 +1,130 @@
+"""Voter parameter file: NOTES.md schema, frozen, every bad value refused with its key."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+from voterkit import ROOT, mapping, params
+
+from gateway.errors import ParamsError, QuadvoteError
+from gateway.voter import Params, load_params
+
+
+def test_paper_file_loads_and_derives_cycles():
+    p = load_params(ROOT / "config" / "paper.yaml")
+    assert p.rate_hz == 100
+    assert p.miscompare.persistent_on == 1.5
+    d = p.derived
+    assert d.range_cycles == 20
+    assert d.healing_cycles == 1000
+    assert d.osc_window_cycles == 200
+    assert d.osc_half_cycles == 2 * math.floor(2.0 * 4.0 / (2 * math.pi))
+    assert d.miscompare_gain == 1 - math.exp(-0.01 / 2.0)
+
+
+def test_frozen():
+    p = params()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.rate_hz = 50  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.range.lower = 0  # type: ignore[misc]
+
+
+def test_round_trip():
+    p = params()
+    assert Params.from_mapping(p.to_mapping()) == p
+
+
+def test_bandpass_has_unit_gain_at_the_centre():
+    p = params()
+    d = p.derived
+    w0 = math.sqrt(p.oscillation.band_low_rad_s * p.oscillation.band_high_rad_s)
+    z = complex(math.cos(w0 * d.ts), math.sin(w0 * d.ts))
+    h = (d.bp_b0 + d.bp_b2 / z**2) / (1 + d.bp_a1 / z + d.bp_a2 / z**2)
+    assert abs(h) == pytest.approx(1.0, abs=1e-12)
+    assert abs(h.imag) < 1e-12
+
+
+BAD = [
+    ({"rate_hz": 0}, "rate_hz", "greater than 0"),
+    ({"rate_hz": "fast"}, "rate_hz", "must be a number"),
+    ({"rate_hz": True}, "rate_hz", "must be a number"),
+    ({"rate_hz": float("nan")}, "rate_hz", "finite"),
+    ({"flagged__window_cycles": 0}, "flagged.window_cycles", "at least 1"),
+    ({"flagged__window_cycles": 2.5}, "flagged.window_cycles", "whole number"),
+    ({"flagged__min_valid_cycles": 11}, "flagged.min_valid_cycles", "must not exceed"),
+    ({"range__lower": 10.0}, "range.lower", "less than upper"),
+    ({"range__lower": 11.0}, "range.lower", "less than upper"),
+    ({"range__persistence_s": -0.1}, "range.persistence_s", "at least 0"),
+    ({"miscompare__instant_threshold": 0}, "miscompare.instant_threshold", "greater than 0"),
+    ({"miscompare__persistent_off": 1.5}, "miscompare.persistent_off", "less than persistent_on"),
+    ({"miscompare__persistent_off": 2.0}, "miscompare.persistent_off", "less than persistent_on"),
+    ({"miscompare__filter_tau_s": 0}, "miscompare.filter_tau_s", "greater than 0"),
+    ({"oscillation__band_low_rad_s": 49.0}, "oscillation.band_low_rad_s", "less than band_high"),
+    ({"oscillation__band_high_rad_s": 400.0}, "oscillation.band_high_rad_s", "Nyquist"),
+    ({"oscillation__amplitude_threshold": -1}, "oscillation.amplitude_threshold", "greater"),
+    ({"oscillation__window_s": 0.5}, "oscillation.window_s", "one cycle"),
+    ({"oscillation__confirm_s": -1}, "oscillation.confirm_s", "at least 0"),
+    ({"split__small_threshold": 2.0}, "split.small_threshold", "less than large"),
+    ({"split__large_threshold": 0}, "split.large_threshold", "greater than 0"),
+    ({"consolidation__healing_s": -10}, "consolidation.healing_s", "at least 0"),
+    ({"fading__transition_s": -0.5}, "fading.transition_s", "at least 0"),
+]
+
+
+@pytest.mark.parametrize(("overrides", "key", "reason"), BAD)
+def test_bad_value_names_key_and_value(overrides, key, reason):
+    with pytest.raises(ParamsError) as err:
+        Params.from_mapping(mapping(**overrides), source="p.yaml")
+    msg = str(err.value)
+    assert msg.startswith(f"p.yaml: {key}: "), msg
+    assert reason in msg
+    value = next(iter(overrides.values()))
+    assert f"(got {value!r})" in msg or (isinstance(value, int) and f"(got {float(value)!r})" in msg)
+    assert "\n" not in msg
+
+
+def test_missing_key():
+    data = mapping()
+    del data["miscompare"]["filter_tau_s"]
+    with pytest.raises(ParamsError, match=r"^miscompare\.filter_tau_s: missing key$"):
+        Params.from_mapping(data)
+
+
+def test_missing_section():
+    data = mapping()
+    del data["split"]
+    with pytest.raises(ParamsError, match=r"^split: missing key$"):
+        Params.from_mapping(data)
+
+
+def test_unknown_key():
+    data = mapping()
+    data["range"]["upper_limit"] = 3
+    with pytest.raises(ParamsError, match=r"range\.upper_limit: unknown key \(got 3\)"):
+        Params.from_mapping(data)
+    data = mapping()
+    data["extra"] = {}
+    with pytest.raises(ParamsError, match=r"^extra: unknown key"):
+        Params.from_mapping(data)
+
+
+def test_section_not_a_mapping():
+    with pytest.raises(ParamsError, match=r"^range: must be a mapping"):
+        Params.from_mapping(mapping(range=[1, 2]))
+
+
+def test_file_errors(tmp_path):
+    with pytest.raises(ParamsError, match="cannot read"):
+        load_params(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("rate_hz: 100\nflagged: [\n")
+    with pytest.raises(ParamsError, match=r"bad\.yaml:\d+: invalid YAML"):
+        load_params(bad)
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    with pytest.raises(ParamsError, match="must be a mapping"):
+        load_params(empty)
+    assert issubclass(ParamsError, QuadvoteError)
