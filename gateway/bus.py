@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import errno
 import logging
+import math
 import select
 import time
 from collections.abc import Callable, Sequence
@@ -49,6 +50,9 @@ SEND_RETRY_MAX_S = 1e-3
 #: reconnect backoff: first delay, doubling up to the cap (seconds)
 RECONNECT_FIRST_S = 0.1
 RECONNECT_MAX_S = 5.0
+
+#: receives each frame with its arrival time on the bus's clock
+Sink = Callable[[can.Message, float], None]
 
 VCAN_HINT = "modprobe vcan; ip link add dev {ch} type vcan; ip link set up {ch}"
 
@@ -176,6 +180,8 @@ class GatewayBus:
         self._fileno: int | None = self._fileno_of(self.bus)
         self._backoff = RECONNECT_FIRST_S
         self._next_attempt = 0.0
+        self._last_reconnect = -math.inf
+        self._quiet = False
         self._closed = False
 
     @classmethod
@@ -222,10 +228,23 @@ class GatewayBus:
 
     # -- connection state -------------------------------------------------------
     def _lost(self, exc: BaseException, during: str) -> None:
-        """The interface went away: drop the bus, schedule a reopen."""
+        """The interface went away: drop the bus, schedule a reopen.
+
+        A link that is down but still exists can be reopened at once and fails
+        again at the next send: losses soon after a reconnect keep doubling the
+        backoff (and log at debug level) instead of flapping ten times a second.
+        """
         self.stats.disconnects += 1
-        log.warning(
-            "%s: interface lost during %s (%s); reconnecting", self.name, during, _describe(exc)
+        now = self.clock()
+        flapping = now - self._last_reconnect < 2 * RECONNECT_MAX_S
+        self._backoff = min(self._backoff * 2.0, RECONNECT_MAX_S) if flapping else RECONNECT_FIRST_S
+        self._quiet = flapping
+        log.log(
+            logging.DEBUG if flapping else logging.WARNING,
+            "%s: interface lost during %s (%s); reconnecting",
+            self.name,
+            during,
+            _describe(exc),
         )
         bus, self.bus, self._fileno = self.bus, None, None
         if bus is not None:
@@ -233,8 +252,7 @@ class GatewayBus:
                 bus.shutdown()
             except Exception as close_exc:  # a dead socket may fail to close: fine
                 log.debug("%s: shutdown after loss failed: %s", self.name, close_exc)
-        self._backoff = RECONNECT_FIRST_S
-        self._next_attempt = self.clock() + self._backoff
+        self._next_attempt = now + self._backoff
 
     def maybe_reconnect(self, now: float | None = None) -> bool:
         """Try to reopen if disconnected and the backoff has elapsed; True if connected."""
@@ -254,8 +272,13 @@ class GatewayBus:
             self._next_attempt = now + self._backoff
             return False
         self.bus, self._fileno = bus, self._fileno_of(bus)
+        self._last_reconnect = now
         self.stats.reconnects += 1
-        log.warning("%s: interface back, reconnected", self.name)
+        log.log(
+            logging.DEBUG if self._quiet else logging.WARNING,
+            "%s: interface back, reconnected",
+            self.name,
+        )
         return True
 
     # -- receive ----------------------------------------------------------------
@@ -274,19 +297,24 @@ class GatewayBus:
             self.stats.received += 1
         return msg
 
-    def drain(self, out: list[tuple[can.Message, float]], limit: int = 10_000) -> int:
-        """Take every frame already queued (``recv(0)``), each stamped on arrival."""
+    def drain(self, sink: Sink, limit: int = 10_000) -> int:
+        """Hand every frame already queued (``recv(0)``) to ``sink(msg, arrival time)``."""
         n = 0
         while self.bus is not None and n < limit:
             msg = self._recv(0.0)
             if msg is None:
                 break
-            out.append((msg, self.clock()))
+            sink(msg, self.clock())
             n += 1
         return n
 
-    def wait(self, deadline: float, out: list[tuple[can.Message, float]]) -> int:
-        """Block until at least one frame or ``deadline``, then drain; frames go to ``out``.
+    def wait(self, deadline: float, sink: Sink) -> int:
+        """Block until at least one frame or ``deadline``, then drain into ``sink``.
+
+        ``sink(msg, t)`` gets each frame as it is taken off the bus, stamped with
+        the monotonic time of that moment, so that a caller feeding its pipeline
+        there stamps and decodes frame by frame (the newest frame's stamp is not
+        followed by the decoding of a whole batch).
 
         No polling sleep: a ``select`` on the bus's file descriptor, or the
         ``virtual`` bus's own blocking ``recv(timeout)``. While disconnected this
@@ -307,13 +335,13 @@ class GatewayBus:
                     return 0
                 if not ready:
                     return 0
-            return self.drain(out)
+            return self.drain(sink)
         # no file descriptor (virtual): the blocking recv is the wait
         msg = self._recv(max(remaining, 0.0))
         if msg is None:
             return 0
-        out.append((msg, self.clock()))
-        return 1 + self.drain(out)
+        sink(msg, self.clock())
+        return 1 + self.drain(sink)
 
     # -- send -------------------------------------------------------------------
     def send(self, msg: can.Message, budget_end: float) -> bool:

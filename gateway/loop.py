@@ -3,7 +3,8 @@
 Time is cut into *slots* of one period on absolute deadlines of the monotonic
 clock (``next += period``, never ``sleep(period)``: no drift, CAN-PITFALLS 12).
 Every slot has exactly one voter step, so the voter's cycle count, and with it
-every persistence and healing time, follows the wall of the slot grid:
+every persistence and healing time, follows the slot grid (the slots skipped
+after an overrun are the exception, and are counted):
 
 * **timer** mode: the step is taken at the slot's deadline;
 * **frame** mode: the step is taken as soon as ``pipeline.ready(now)`` (every
@@ -27,7 +28,8 @@ Nothing is hidden: *lateness* is the wake-up at the deadline minus the
 deadline; a *late cycle* is one whose lateness exceeds ``late_threshold_s``; an
 *overrun* is a slot whose work ends past the next deadline: the deadlines
 missed are skipped (counted in ``missed_deadlines``), never caught up in a
-burst, never silently absorbed.
+burst, never silently absorbed. The late threshold defaults to a tenth of the
+period (1 ms at 100 Hz); the config has no key for it yet.
 
 Control from outside is by flags only, so that signal handlers and tests use
 the same path: :meth:`Loop.request_stop` (SIGTERM, SIGINT: stop after the
@@ -39,9 +41,12 @@ keeps running).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import os
 import signal
+import sys
 import threading
 import time
 from collections import deque
@@ -58,6 +63,9 @@ from gateway.sdnotify import SdNotify
 log = logging.getLogger(__name__)
 
 MODES = ("timer", "frame")
+
+#: the GIL switch interval while a reload parses in its thread (default 5 ms)
+RELOAD_SWITCH_INTERVAL_S = 0.0005
 
 #: how many per-cycle samples (lateness, latency, cpu) the statistics keep
 SAMPLE_WINDOW = 1 << 17
@@ -232,8 +240,10 @@ class Loop:
         self._reload_thread: threading.Thread | None = None
         self._reload_result: Reloaded | None = None
         self._reload_error: str | None = None
+        self._switch_interval = sys.getswitchinterval()
         self.running = threading.Event()  # set once the first slot has begun
         self._was_connected = True
+        self._latency_mark = -math.inf  # the input frame the last latency sample ran from
 
     # -- control (signal handlers and tests) ----------------------------------------
     def request_stop(self) -> None:
@@ -264,7 +274,14 @@ class Loop:
         start = self.clock()
         end = math.inf if duration is None else start + duration
         deadline = start + period
-        frames: list[tuple[can.Message, float]] = []
+        fed = [-math.inf]  # arrival time of the newest frame fed
+        stats = self.stats
+
+        def feed(msg: can.Message, t: float) -> None:
+            self.pipeline.feed(msg, t)  # self.pipeline: a reload swaps it
+            fed[0] = t
+            stats.frames_in += 1
+
         next_status = start + self.settings.status_interval_s
         self._log_record("start", self._describe())
         self.notifier.watchdog(start)
@@ -273,23 +290,17 @@ class Loop:
         try:
             while not self._stop.is_set() and deadline <= end + 1e-9:
                 stepped = False
-                last_in = -math.inf
                 frame_mode = self.settings.mode == "frame"
                 # -- wait for the deadline, feeding frames as they arrive -------------
                 while True:
                     now = self.clock()
                     if now >= deadline:
                         break
-                    frames.clear()
-                    if self.bus.wait(deadline, frames):
-                        for msg, t in frames:
-                            self.pipeline.feed(msg, t)
-                        self.stats.frames_in += len(frames)
-                        last_in = frames[-1][1]
-                        if frame_mode and not stepped and self.pipeline.ready(last_in):
-                            self._step(self.clock(), last_in, deadline)
-                            self.stats.frame_steps += 1
-                            stepped = True
+                    got = self.bus.wait(deadline, feed)
+                    if got and frame_mode and not stepped and self.pipeline.ready(fed[0]):
+                        self._step(self.clock(), fed[0], deadline)
+                        self.stats.frame_steps += 1
+                        stepped = True
                 wake = now
                 lateness = wake - deadline
                 self.stats.lateness_s.append(lateness)
@@ -297,7 +308,7 @@ class Loop:
                 if lateness > self.settings.late_s:
                     self.stats.late_cycles += 1
                 if not stepped:
-                    self._step(wake, last_in, deadline + period)
+                    self._step(wake, fed[0], deadline + period)
                     if frame_mode:
                         self.stats.fallback_steps += 1
                 self.stats.slots += 1
@@ -338,8 +349,9 @@ class Loop:
         for msg in result.frames:
             if self.bus.send(msg, budget_end):
                 self.stats.frames_out += 1
-        if last_in > -math.inf:  # newest input frame -> last output frame sent
+        if last_in > self._latency_mark:  # newest input frame -> last output frame sent
             self.stats.latency_s.append(self.clock() - last_in)
+            self._latency_mark = last_in
         divisor = self.settings.status_divisor
         if divisor and self.stats.steps % divisor == 0:
             frame = self.pipeline.status_frame(self.counters())
@@ -381,6 +393,7 @@ class Loop:
         reloader = self.reloader
 
         def work() -> None:
+            _below_the_loop()
             try:
                 self._reload_result = reloader()
             except QuadvoteError as exc:
@@ -389,6 +402,9 @@ class Loop:
                 self._reload_error = f"{type(exc).__name__}: {exc}"
 
         self._reload_result, self._reload_error = None, None
+        # the parser holds the GIL; hand it back to the loop often while it runs
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._switch_interval, RELOAD_SWITCH_INTERVAL_S))
         self._reload_thread = threading.Thread(target=work, name="quadvote-reload", daemon=True)
         self._reload_thread.start()
 
@@ -396,6 +412,7 @@ class Loop:
         """Swap in the new pipeline right after a step (loop thread), or reject it."""
         new, error = self._reload_result, self._reload_error
         self._reload_result = self._reload_error = None
+        sys.setswitchinterval(self._switch_interval)
         if new is None:
             self.stats.reload_errors += 1
             text = error or "reload failed"
@@ -457,6 +474,16 @@ class Loop:
         except QuadvoteError as exc:
             self.stats.record_errors += 1
             log.error("maintenance record: %s", exc)
+
+
+def _below_the_loop() -> None:
+    """Run the calling helper thread with normal scheduling, below a SCHED_FIFO loop.
+
+    Threads inherit the creator's policy; a reload thread at the loop's real-time
+    priority could keep the loop's CPU. Not permitted or not Linux: left as is.
+    """
+    with contextlib.suppress(AttributeError, OSError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # 0: this thread
 
 
 def run_in_thread(loop: Loop, duration: float | None = None) -> threading.Thread:

@@ -78,3 +78,70 @@ def paper_section4(rate_hz: float = 100.0, duration_s: float = 40.0) -> Scenario
         validities=np.ones((n, 4), dtype=bool),
         reset=np.zeros(n, dtype=bool),
     )
+
+
+#: the faults :func:`fault_mix` cycles through, one every ``period_s``
+FAULT_KINDS = (
+    "spike",
+    "drift",
+    "freeze",
+    "oscillation",
+    "saturation",
+    "out_of_range",
+    "dropout",
+    "nan",
+    "split",
+    "reset",
+)
+
+
+def fault_mix(
+    duration_s: float = 600.0,
+    rate_hz: float = 100.0,
+    period_s: float = 20.0,
+    seed: int = 0,
+    upper: float = 10.0,
+) -> Scenario:
+    """A long run of a slowly moving variable seen by four noisy sensors, with faults.
+
+    Every ``period_s`` one fault of :data:`FAULT_KINDS` (in turn) hits a random
+    signal for a few seconds; every tenth slot is a Reset pulse, which also
+    clears what the previous faults left latched. Deterministic for a seed.
+    """
+    rng = np.random.default_rng(seed)
+    n = round(duration_s * rate_hz)
+    t = np.arange(n) / rate_hz
+    truth = 3.0 + 1.5 * np.sin(2 * np.pi * t / 60.0)
+    x = truth[:, None] + rng.normal(0.0, 0.02, size=(n, 4)) + np.array([0.1, 0.0, -0.05, 0.05])
+    valid = np.ones((n, 4), dtype=bool)
+    reset = np.zeros(n, dtype=bool)
+    slot = round(period_s * rate_hz)
+    for j, k0 in enumerate(range(slot // 2, n, slot)):
+        kind = FAULT_KINDS[j % len(FAULT_KINDS)]
+        i = int(rng.integers(4))
+        length = int(rng.integers(2 * rate_hz, 6 * rate_hz))
+        k1 = min(n, k0 + length)
+        seg = slice(k0, k1)
+        tt = t[seg] - t[k0]
+        if kind == "spike":
+            x[k0 : k0 + max(1, round(0.05 * rate_hz)), i] += 4.0
+        elif kind == "drift":
+            x[seg, i] += 1.5 * tt
+        elif kind == "freeze":
+            x[seg, i] = 0.0
+        elif kind == "oscillation":
+            x[seg, i] += 2.0 * np.sin(15.0 * tt)
+        elif kind == "saturation":
+            x[seg, i] = upper
+        elif kind == "out_of_range":
+            x[seg, i] = upper + 5.0
+        elif kind == "dropout":
+            valid[seg, i] = rng.random(k1 - k0) < 0.5
+        elif kind == "nan":
+            x[k0 : k0 + round(0.5 * rate_hz), i] = np.nan
+        elif kind == "split":
+            x[seg, :2] -= 1.5
+            x[seg, 2:] += 1.5
+        elif kind == "reset":
+            reset[k0] = True
+    return Scenario(rate_hz=rate_hz, t=t, values=x, validities=valid, reset=reset)

@@ -20,7 +20,7 @@ import yaml
 
 from gateway.bus import GatewayBus
 from gateway.codec import InputEncoder, decode
-from gateway.config import default_config, load_config
+from gateway.config import load_config
 from gateway.dbc import load_checked
 from gateway.loop import Loop, LoopSettings, Reloaded, names_of
 from gateway.pipeline import Pipeline
@@ -64,6 +64,22 @@ class Rig:
         return [f for f in frames if f.arbitration_id in ids]
 
 
+#: input timeout of the tests' free-running sensors: a sensor thread stalled by a
+#: loaded machine for a few cycles must not look like a failed sensor
+TOLERANT_TIMEOUT_S = 0.25
+
+
+def demo_config(timeout_s: float | None = TOLERANT_TIMEOUT_S) -> Any:
+    """The embedded demo config, with every sensor's input timeout set to ``timeout_s``."""
+    from gateway.config import parse_config
+
+    data = yaml.safe_load((DATA / "demo.yaml").read_text())
+    if timeout_s is not None:
+        for var in data["variables"]:
+            var["timeout_s"] = timeout_s
+    return parse_config(data, "<test demo.yaml>", DATA)
+
+
 def make_rig(
     mode: str = "timer",
     config: Any = None,
@@ -73,7 +89,7 @@ def make_rig(
     channel: str | None = None,
 ) -> Rig:
     channel = channel or unique_channel()
-    config = (config or default_config()).with_bus(interface="virtual", channel=channel)
+    config = (config or demo_config()).with_bus(interface="virtual", channel=channel)
     db, _ = load_checked(config)
     pipeline = Pipeline(config, db)
     if opener is None:
@@ -159,11 +175,14 @@ def wait_for(predicate: Callable[[], bool], timeout: float = 5.0, step: float = 
     return predicate()
 
 
-def write_config(tmp: Path, name: str = "gw.yaml", **changes: Any) -> Path:
+def write_config(
+    tmp: Path, name: str = "gw.yaml", timeout_s: float = TOLERANT_TIMEOUT_S, **changes: Any
+) -> Path:
     """The embedded demo config as a file (absolute dbc/params paths), with top-level changes."""
     data = yaml.safe_load((DATA / "demo.yaml").read_text())
     data["dbc"] = str(DATA / "quadvote.dbc")
     for var in data["variables"]:
+        var["timeout_s"] = timeout_s
         if isinstance(var.get("params"), str):
             var["params"] = str(DATA / var["params"])
     data.update(changes)

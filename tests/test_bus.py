@@ -17,6 +17,10 @@ def channel() -> str:
     return f"test-bus-{uuid.uuid4().hex[:8]}"
 
 
+def sink(out: list[tuple[can.Message, float]]):  # type: ignore[no-untyped-def]
+    return lambda msg, t: out.append((msg, t))
+
+
 def vbus(ch: str, **kw: object) -> can.BusABC:
     return can.Bus(interface="virtual", channel=ch, receive_own_messages=False, **kw)
 
@@ -47,7 +51,7 @@ def test_wait_returns_at_deadline_without_frames() -> None:
     gw = GatewayBus.open("virtual", channel())
     t0 = time.monotonic()
     out: list[tuple[can.Message, float]] = []
-    assert gw.wait(t0 + 0.05, out) == 0
+    assert gw.wait(t0 + 0.05, sink(out)) == 0
     assert out == []
     assert 0.04 <= time.monotonic() - t0 < 1.0
     gw.shutdown()
@@ -61,7 +65,7 @@ def test_wait_wakes_on_frame_and_drains_all() -> None:
         tx.send(can.Message(arbitration_id=0x100 + i, data=[i], is_extended_id=False))
     out: list[tuple[can.Message, float]] = []
     t0 = time.monotonic()
-    assert gw.wait(t0 + 5.0, out) == 5
+    assert gw.wait(t0 + 5.0, sink(out)) == 5
     assert time.monotonic() - t0 < 1.0
     assert [m.arbitration_id for m, _ in out] == [0x100, 0x101, 0x102, 0x103, 0x104]
     assert all(t0 <= t <= time.monotonic() for _, t in out)
@@ -79,7 +83,7 @@ def test_filters_apply() -> None:
     out: list[tuple[can.Message, float]] = []
     deadline = time.monotonic() + 0.2
     while time.monotonic() < deadline:
-        gw.wait(deadline, out)
+        gw.wait(deadline, sink(out))
     assert [m.arbitration_id for m, _ in out] == [0x200]
     tx.shutdown()
     gw.shutdown()
@@ -136,13 +140,13 @@ def test_lost_interface_keeps_working_and_reconnects_with_backoff() -> None:
     opened[0].shutdown()  # the interface goes away under the gateway
     out: list[tuple[can.Message, float]] = []
     t0 = time.monotonic()
-    gw.wait(t0 + 0.02, out)
+    gw.wait(t0 + 0.02, sink(out))
     assert not gw.connected and gw.stats.disconnects == 1
     msg = can.Message(arbitration_id=0x1, data=[1], is_extended_id=False)
     assert gw.send(msg, time.monotonic()) is False  # dropped, no exception
     # it keeps waiting to the deadline while gone
     t1 = time.monotonic()
-    gw.wait(t1 + 0.03, out)
+    gw.wait(t1 + 0.03, sink(out))
     assert time.monotonic() - t1 >= 0.025
     end = time.monotonic() + 0.5
     while time.monotonic() < end:
@@ -157,7 +161,7 @@ def test_lost_interface_keeps_working_and_reconnects_with_backoff() -> None:
     assert gw.connected and gw.stats.reconnects == 1
     tx.send(can.Message(arbitration_id=0x2, data=[2], is_extended_id=False))
     out.clear()
-    gw.wait(time.monotonic() + 1.0, out)
+    gw.wait(time.monotonic() + 1.0, sink(out))
     assert [m.arbitration_id for m, _ in out] == [0x2]
     gw.shutdown()
     assert not gw.maybe_reconnect()  # closed on purpose: never reopened

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -93,7 +94,7 @@ def test_run_sighup_rejects_a_bad_config_and_keeps_running(tmp_path: Path) -> No
         notify.wait_for("READY=1")  # back to running, on the old config
         notify.wait_for("WATCHDOG=1")
         assert proc.poll() is None
-        config.write_text(good.replace("timeout_s: 0.03", "timeout_s: 0.04"))
+        config.write_text(good.replace("timeout_s: 0.25", "timeout_s: 0.3"))
         proc.send_signal(signal.SIGHUP)
         notify.wait_for("RELOADING=1")
         notify.wait_for("READY=1")
@@ -170,8 +171,10 @@ def test_run_logs_for_journald_without_timestamps(tmp_path: Path) -> None:
     )
     assert out.returncode == 0, out.stderr
     lines = out.stderr.strip().splitlines()
-    assert lines and all(line.startswith("<6>quadvote: ") for line in lines)
-    assert "frame mode" in lines[0]
+    assert lines and all(re.match(r"<[0-7]>quadvote: ", line) for line in lines)
+    running = [line for line in lines if "frame mode" in line]
+    assert running and running[0].startswith("<6>")  # info
+    assert any(line.startswith("<4>") and "timeout" in line for line in lines)  # a warning
 
 
 def test_demo_plays_the_paper_scenario(capsys: pytest.CaptureFixture[str]) -> None:
@@ -183,3 +186,19 @@ def test_demo_plays_the_paper_scenario(capsys: pytest.CaptureFixture[str]) -> No
     assert s2 and s2[0][-1] == "declared"
     assert 7.0 <= float(s2[0][0]) <= 8.5  # the paper: persistent fault of signal 2 at ~7.6 s
     assert any(line.split()[-1] == "restored" for line in table if " S2 " in line)
+
+
+def test_record_path_under_systemd(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from gateway.cli.run import record_path
+    from gateway.config import load_config
+
+    beside = load_config(write_config(tmp_path, record="bench.db"))
+    elsewhere = load_config(write_config(tmp_path, name="b.yaml", record="/var/tmp/x.sqlite"))
+    none = load_config(write_config(tmp_path, name="bench.yaml"))
+    monkeypatch.delenv("STATE_DIRECTORY", raising=False)
+    assert record_path(beside) == tmp_path / "bench.db"
+    assert record_path(none) is None
+    monkeypatch.setenv("STATE_DIRECTORY", "/var/lib/quadvote")
+    assert record_path(beside) == Path("/var/lib/quadvote/bench.db")
+    assert record_path(elsewhere) == Path("/var/tmp/x.sqlite")
+    assert record_path(none) == Path("/var/lib/quadvote/bench.sqlite")

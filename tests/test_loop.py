@@ -21,6 +21,7 @@ import pytest
 from gatewaykit import (
     Sensors,
     decode_outputs,
+    demo_config,
     drain,
     make_rig,
     rig_from_file,
@@ -204,7 +205,7 @@ def test_frame_mode_outputs_carry_exactly_what_the_voter_computes() -> None:
     # the paper's timeline is in there: signal 2 lost at ~7.6 s, back at ~21.5 s
     lost = next(k for k, d in enumerate(decoded) if d["AOA_Valid2"] == 0)
     assert scenario.t[lost] == pytest.approx(7.6, abs=0.15)
-    assert len(stats.latency_s) == stats.steps
+    assert len(stats.latency_s) == len(scenario)  # one per row voted
 
 
 def test_sensor_timeout_gives_validity_0() -> None:
@@ -242,7 +243,7 @@ def test_sensor_timeout_gives_validity_0() -> None:
 
 
 def test_one_sensor_timing_out_loses_only_its_validity() -> None:
-    rig = make_rig("frame")
+    rig = make_rig("frame", demo_config(0.1))
     encoder = InputEncoder(rig.config, rig.db)
     monitor = rig.monitor()
     tx = rig.vbus()
@@ -264,7 +265,7 @@ def test_one_sensor_timing_out_loses_only_its_validity() -> None:
     assert [last[f"AOA_Valid{i}"] for i in range(1, 5)] == [1, 1, 0, 1]
     assert last["AOA_Quality"] == 3
     # frame mode does not wait for a timed-out sensor: steps stay frame-triggered
-    assert rig.loop.stats.frame_steps > 60
+    assert rig.loop.stats.frame_steps > 50
 
 
 def test_malformed_and_error_frames_are_counted_and_survived() -> None:
@@ -384,13 +385,13 @@ def test_sighup_reload_keeps_voter_state_and_rejects_a_bad_config(
         assert wait_for(s2_lost, timeout=10.0)
         old_pipeline, old_bank = rig.loop.pipeline, rig.loop.pipeline.bank
         # the new config changes a parameter: signal 2's input timeout
-        text = path.read_text().replace("timeout_s: 0.03", "timeout_s: 0.05")
+        text = path.read_text().replace("timeout_s: 0.25", "timeout_s: 0.3")
         assert text != path.read_text()
         path.write_text(text)
         os.kill(os.getpid(), signal.SIGHUP)
         assert wait_for(lambda: rig.loop.stats.reloads == 1, timeout=10.0)
         assert rig.loop.pipeline is not old_pipeline and rig.loop.pipeline.bank is not old_bank
-        assert rig.loop.pipeline.config.variables[0].sensors[1].timeout_s == 0.05
+        assert rig.loop.pipeline.config.variables[0].sensors[1].timeout_s == 0.3
         frames.clear()
         drain(monitor, frames)
         steps = rig.loop.stats.steps

@@ -75,13 +75,23 @@ def setup_logging(debug: bool = False) -> None:
 
 
 def record_path(config: Any) -> Path | None:
-    """The config's ``record``, else ``$STATE_DIRECTORY/<config name>.sqlite`` under systemd."""
+    """Where the maintenance record goes.
+
+    Under systemd (``$STATE_DIRECTORY`` set by ``StateDirectory=``, the only
+    writable place with ``ProtectSystem=strict``): a record beside the config
+    file (a relative ``record:``) goes into the state directory instead, and no
+    ``record:`` at all means ``<state dir>/<config name>.sqlite``. Elsewhere the
+    config's ``record:`` as it is (none: no record).
+    """
+    state = os.environ.get("STATE_DIRECTORY", "").split(":")[0]
+    source = Path(config.source)
     if config.record is not None:
-        return Path(config.record)
-    state = os.environ.get("STATE_DIRECTORY")
+        record = Path(config.record)
+        if state and record.parent == source.resolve().parent:
+            return Path(state) / record.name
+        return record
     if state:
-        stem = Path(config.source).stem or "quadvote"
-        return Path(state.split(":")[0]) / f"{stem}.sqlite"
+        return Path(state) / f"{source.stem or 'quadvote'}.sqlite"
     return None
 
 

@@ -124,7 +124,7 @@ def _pad_history(history: np.ndarray, length: int, fill: bool) -> np.ndarray:
     missing = length - history.shape[2]
     if missing <= 0:
         return history
-    pad = np.full(history.shape[:2] + (missing,), fill, dtype=bool)
+    pad = np.full((*history.shape[:2], missing), fill, dtype=bool)
     return np.concatenate([pad, history], axis=2)
 
 
@@ -155,6 +155,7 @@ class _Coefficients:
         self.a1 = _param([x.bp_a1 for x in d], float)
         self.a2 = _param([x.bp_a2 for x in d], float)
         self.amplitude = _param([p.oscillation.amplitude_threshold for p in params], float)
+        self.neg_amplitude = -self.amplitude
         self.osc_window = np.array([x.osc_window_cycles for x in d])
         self.half_cycles = _param([x.osc_half_cycles for x in d], int)
         self.confirm_cycles = _param([x.osc_confirm_cycles for x in d], int)
@@ -259,17 +260,23 @@ class VoterBank:
 
     def _sync_flags(self) -> None:
         """Python-level summaries that let a quiet cycle skip whole modules."""
-        self._all_primed = bool(self._primed.all())
+        self._all_primed = np.count_nonzero(self._primed) == self._primed.size
         self._no_value_prev = np.isnan(self._sample)
-        self._all_have = not bool(self._no_value_prev.any())
-        self._range_busy = bool(self._range_count.any() or self._range_fault.any())
-        self._split_busy = bool(self._split_count.any() or self._split_confirmed.any())
+        self._all_have = not bool(np.count_nonzero(self._no_value_prev))
+        self._range_busy = bool(
+            np.count_nonzero(self._range_count) or np.count_nonzero(self._range_fault)
+        )
+        self._split_busy = bool(
+            np.count_nonzero(self._split_count) or np.count_nonzero(self._split_confirmed)
+        )
         self._osc_busy = bool(
             self._osc_possible.any() or self._osc_confirmed.any() or self._osc_count.any()
         )
-        self._pair_busy = bool(self._pair.any())
-        self._cons_busy = bool(self._latched.any() or self._fault_count.any())
-        self._fade_busy = bool(self._fade_active.any())
+        self._pair_busy = bool(np.count_nonzero(self._pair))
+        self._cons_busy = bool(
+            np.count_nonzero(self._latched) or np.count_nonzero(self._fault_count)
+        )
+        self._fade_busy = bool(np.count_nonzero(self._fade_active))
 
     @property
     def lanes(self) -> int:
@@ -332,13 +339,13 @@ class VoterBank:
         x = np.ascontiguousarray(np.asarray(values, dtype=np.float64).reshape(b, 4).T)
         iv = np.ascontiguousarray(np.asarray(validities, dtype=bool).reshape(b, 4).T)
         rst = np.asarray(reset, dtype=bool).reshape(b)
-        r = rst if rst.any() else None
+        r = rst if np.count_nonzero(rst) else None
 
         # 1-2. flagged window, range check and the value hold (2.3.1, 2.3.3)
         ivf = flagged.input_validity(x, iv)
         count = flagged.update_window(self._flag_win, ivf)
         oor = range_check.out_of_range(x, ivf, c.lower, c.upper)
-        oor_any = bool(oor.any())
+        oor_any = bool(np.count_nonzero(oor))
         accept = ivf & ~oor if oor_any else ivf
         sample = range_check.hold(x, accept, self._sample)
         self._sample = sample
@@ -346,7 +353,9 @@ class VoterBank:
             self._range_count, self._range_fault = range_check.persistence(
                 oor, accept, self._range_count, self._range_fault, c.range_cycles, r
             )
-            self._range_busy = bool(self._range_count.any() or self._range_fault.any())
+            self._range_busy = bool(
+                np.count_nonzero(self._range_count) or np.count_nonzero(self._range_fault)
+            )
         rng = self._range_fault
         if self._all_have:
             no_value, has, first = none, None, None
@@ -354,14 +363,14 @@ class VoterBank:
             no_value = np.isnan(sample)
             has = ~no_value
             first = has & self._no_value_prev  # the first accepted sample primes the filter
-            self._all_have = not bool(no_value.any())
+            self._all_have = not bool(np.count_nonzero(no_value))
         flg = flagged.indicate(count, c.min_valid, no_value)
         self._no_value_prev = no_value
 
         # 3. oscillation detector (2.3.4 parts 1 and 2)
         y = self._bp.run(sample, has, first)
         osc_count, self._side = oscillation.count_half_cycles(
-            y, self._side, c.amplitude, self._osc_win, none
+            y, self._side, c.amplitude, c.neg_amplitude, self._osc_win, none
         )
         oscillating = osc_count >= c.half_cycles
 
@@ -369,25 +378,29 @@ class VoterBank:
         valid_prev = ~self._latched
         bad = flg | rng
         basis = valid_prev & ~bad
-        all4 = basis.all(axis=0)
+        all4 = np.logical_and.reduce(basis, axis=0)
         # cond. 2 needs the middle two >= large apart: a quiet lane skips the module
-        maybe = all4 & (sample.max(axis=0) - sample.min(axis=0) >= c.large_half)
-        if self._split_busy or maybe.any():
+        maybe = all4 & (
+            np.maximum.reduce(sample, axis=0) - np.minimum.reduce(sample, axis=0) >= c.large_half
+        )
+        if self._split_busy or np.count_nonzero(maybe):
             split_susp, split_conf, self._split_count = split.detect(
                 sample, maybe, self._split_count, self._split_confirmed,
                 c.large_half, c.small, c.split_cycles, r,
             )  # fmt: skip
             self._split_confirmed = split_conf
-            self._split_busy = bool(split_conf.any() or self._split_count.any())
+            self._split_busy = bool(
+                np.count_nonzero(split_conf) or np.count_nonzero(self._split_count)
+            )
             split_any = split_susp | split_conf
-            any_split = bool(split_any.any())
+            any_split = bool(np.count_nonzero(split_any))
         else:
             split_susp = split_conf = split_any = none[0]
             any_split = False
 
         # 5. persistent miscompare, against the previous voted value (2.3.2)
         error = np.abs(sample - self._voted)
-        bad_any = bool(bad.any())
+        bad_any = bool(np.count_nonzero(bad))
         if bad_any or any_split or not self._all_primed:
             hold = bad | split_any | ~self._primed
         else:
@@ -396,23 +409,27 @@ class VoterBank:
             error, hold, self._filt, self._own, c.gain, c.on, c.off, r
         )
         self._own = own
-        if self._pair_busy or own.any():
+        if self._pair_busy or np.count_nonzero(own):
             self._pair, self._partner = miscompare.two_valid_rule(
                 own, valid_prev, self._pair, self._partner, r
             )
-            self._pair_busy = bool(self._pair.any())
+            self._pair_busy = bool(np.count_nonzero(self._pair))
             mis = own | self._pair
         else:
             mis = own
 
         # 6. oscillatory faults (2.3.4 part 3)
-        if self._osc_busy or oscillating.any():
+        if self._osc_busy or np.count_nonzero(oscillating):
             ob = basis & ~mis & ~split_conf
             osc_poss, osc_conf, self._osc_count = oscillation.faults(
                 oscillating, ob, self._osc_count, self._osc_confirmed, c.confirm_cycles, r
             )
             self._osc_possible, self._osc_confirmed = osc_poss, osc_conf
-            self._osc_busy = bool(osc_poss.any() or osc_conf.any() or self._osc_count.any())
+            self._osc_busy = bool(
+                np.count_nonzero(osc_poss)
+                or np.count_nonzero(osc_conf)
+                or np.count_nonzero(self._osc_count)
+            )
             osc_any = True
         else:
             osc_poss = osc_conf = none
@@ -424,12 +441,14 @@ class VoterBank:
             fault = fault | osc_conf
         if any_split:
             fault = fault | split_conf
-        if self._cons_busy or r is not None or fault.any():
+        if self._cons_busy or r is not None or np.count_nonzero(fault):
             self._latched, self._fault_count, self._heal_count = consolidation.consolidate(
                 fault, self._latched, self._fault_count, self._heal_count,
                 c.cons_cycles, c.healing, r,
             )  # fmt: skip
-            self._cons_busy = bool(self._latched.any() or self._fault_count.any())
+            self._cons_busy = bool(
+                np.count_nonzero(self._latched) or np.count_nonzero(self._fault_count)
+            )
         valid = ~self._latched
 
         # 8. instantaneous miscompare, on this cycle's valid set (2.3.2)
@@ -457,13 +476,13 @@ class VoterBank:
         else:
             first_vote = ~self._primed & (quality > 0)
             self._primed = self._primed | first_vote
-            self._all_primed = bool(self._primed.all())
+            self._all_primed = np.count_nonzero(self._primed) == self._primed.size
         self._voted = voted
 
         # 10. fading (2.6)
-        change = (used != self._used).any(axis=0)
+        change = np.logical_or.reduce(used != self._used, axis=0)
         self._used = used
-        if self._fade_busy or change.any():
+        if self._fade_busy or np.count_nonzero(change):
             bypass = first_vote if first_vote is not None else none[0]
             if r is not None:
                 bypass = bypass | r
@@ -471,7 +490,7 @@ class VoterBank:
                 voted, change, bypass, self._faded, self._fade_start,
                 self._fade_elapsed, self._fade_active, c.fade_step, c.fade_enabled,
             )  # fmt: skip
-            self._fade_busy = bool(self._fade_active.any())
+            self._fade_busy = bool(np.count_nonzero(self._fade_active))
         else:
             self._faded = voted
 

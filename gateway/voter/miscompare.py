@@ -65,7 +65,7 @@ def two_valid_rule(
         partner_own = own[partner, np.arange(own.shape[1])[None, :]]
         pair = pair & (own | partner_own)
     trip = own & valid_prev
-    hit = (count4(valid_prev) == 2) & trip.any(axis=0)
+    hit = (count4(valid_prev) == 2) & np.logical_or.reduce(trip, axis=0)
     if hit.any():
         other = valid_prev & ~trip & hit
         pair = pair | other

@@ -65,7 +65,12 @@ class BandPass:
 
 
 def count_half_cycles(
-    y: np.ndarray, side: np.ndarray, threshold, window: SlidingCount, none: np.ndarray
+    y: np.ndarray,
+    side: np.ndarray,
+    threshold,
+    neg_threshold,
+    window: SlidingCount,
+    none: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Push this cycle's half-cycle events; return (count in window, new side).
 
@@ -73,9 +78,8 @@ def count_half_cycles(
     ``none`` is an all-False (4, B) array, pushed when nothing crossed.
     """
     above = y > threshold
-    below = y < -threshold
-    beyond = above | below
-    if not beyond.any():
+    below = y < neg_threshold
+    if not np.count_nonzero(above) and not np.count_nonzero(below):
         return window.push(none), side
     event = (above & (side < 0)) | (below & (side > 0))
     side = np.where(above, 1, np.where(below, -1, side)).astype(np.int8)

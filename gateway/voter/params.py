@@ -135,9 +135,7 @@ class Params:
         window = s.integer("window_cycles", ge=1)
         min_valid = s.integer("min_valid_cycles", ge=1)
         if min_valid > window:
-            raise s.fail(
-                "min_valid_cycles", f"must not exceed window_cycles ({window})", min_valid
-            )
+            raise s.fail("min_valid_cycles", f"must not exceed window_cycles ({window})", min_valid)
         s.done()
         flagged = FlaggedParams(window, min_valid)
 
@@ -185,9 +183,7 @@ class Params:
         small = s.number("small_threshold", gt=0)
         large = s.number("large_threshold", gt=0)
         if not small < large:
-            raise s.fail(
-                "small_threshold", f"must be less than large_threshold ({large:g})", small
-            )
+            raise s.fail("small_threshold", f"must be less than large_threshold ({large:g})", small)
         split = SplitParams(small, large, s.number("persistence_s", ge=0))
         s.done()
 

@@ -42,8 +42,8 @@ def detect(
     no flagged or range fault now. ``reset`` is a (B,) mask or None.
     """
     d = np.abs(sample - median4(sample))
-    dmin = d.min(axis=0)
-    cond = all4 & (dmin >= large_half) & (d.max(axis=0) - dmin <= small)
+    dmin = np.minimum.reduce(d, axis=0)
+    cond = all4 & (dmin >= large_half) & (np.maximum.reduce(d, axis=0) - dmin <= small)
     counter = np.where(cond, counter + 1, 0)
     confirmed = confirmed | (cond & (counter > persistence))
     if reset is not None:

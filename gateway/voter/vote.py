@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gateway.voter.sort4 import sort4
+from gateway.voter.sort4 import NETWORK_MIN_LANES, sort4
 from gateway.voter.window import count4
 
 
@@ -24,18 +24,48 @@ def median_of_used(values: np.ndarray, used: np.ndarray, count: np.ndarray) -> n
     Unused values sort last as +inf; the median is the middle one of ``count``
     values, or the mean ``0.5*a + 0.5*b`` of the two middle ones.
     """
-    s0, s1, s2, s3 = sort4(np.where(used, values, np.inf))
-    lo = np.where(count >= 3, s1, s0)
-    hi = np.where(count >= 4, s2, np.where(count >= 2, s1, s0))
+    padded = np.where(used, values, np.inf)
+    if padded.shape[1] < NETWORK_MIN_LANES:
+        s = np.sort(padded, axis=0)
+        lanes = np.arange(s.shape[1])
+        lo = s[(count - 1) // 2, lanes]
+        hi = s[count // 2, lanes]
+    else:
+        s0, s1, s2, _ = sort4(padded)
+        lo = np.where(count >= 3, s1, s0)
+        hi = np.where(count >= 4, s2, np.where(count >= 2, s1, s0))
     return np.where((count & 1) == 1, lo, 0.5 * lo + 0.5 * hi)
+
+
+#: up to this many lanes the median is taken lane by lane in Python (cheaper than numpy)
+SMALL_LANES = 4
+
+
+def _median_by_lane(values: np.ndarray, used: np.ndarray, voted_prev: np.ndarray):
+    """The same median for a few lanes, with Python floats (identical IEEE arithmetic)."""
+    out = []
+    counts = []
+    for lane_values, lane_used, prev in zip(values.T.tolist(), used.T.tolist(), voted_prev):
+        s = sorted(v for v, u in zip(lane_values, lane_used) if u)
+        n = len(s)
+        counts.append(n)
+        if n == 0:
+            out.append(prev)
+        elif n % 2:
+            out.append(s[n // 2])
+        else:
+            out.append(0.5 * s[n // 2 - 1] + 0.5 * s[n // 2])
+    return np.array(out, dtype=np.float64), np.array(counts, dtype=np.int8)
 
 
 def vote(
     values: np.ndarray, used: np.ndarray, voted_prev: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Returns (voted value, quality)."""
+    if values.shape[1] <= SMALL_LANES:
+        return _median_by_lane(values, used, voted_prev)
     quality = count4(used)
-    if (quality == 4).all():
+    if np.count_nonzero(quality == 4) == quality.size:
         _, s1, s2, _ = sort4(values)
         return 0.5 * s1 + 0.5 * s2, quality
     voted = np.where(quality > 0, median_of_used(values, used, quality), voted_prev)

@@ -14,7 +14,7 @@ import numpy as np
 
 def count4(mask: np.ndarray) -> np.ndarray:
     """Number of True among the four signals of each lane ((4, B) bool -> (B,) int8)."""
-    return mask.view(np.int8).sum(axis=0, dtype=np.int8)
+    return np.add.reduce(mask.view(np.int8), axis=0, dtype=np.int8)
 
 
 class SlidingCount:
@@ -29,10 +29,16 @@ class SlidingCount:
         self.count = np.repeat((self.length * fill)[None, :], 4, axis=0)
         self._uniform = bool((self.length == self.size).all())
         self._lanes = np.arange(lanes)
+        self._update_steady()
 
     def push(self, value: np.ndarray) -> np.ndarray:
         """Add this cycle's (4, B) values; the value pushed ``length`` cycles ago leaves."""
         ring = self.ring
+        if self._steady is not None and np.count_nonzero(value) == self._steady:
+            # every window full of ``fill`` and ``fill`` pushed again: nothing changes
+            ring[self.pos] = self.fill
+            self.pos = (self.pos + 1) % self.size
+            return self.count
         if self._uniform:
             old = ring[self.pos]
         else:
@@ -40,7 +46,14 @@ class SlidingCount:
         self.count = self.count + (value.view(np.int8) - old.view(np.int8))
         ring[self.pos] = value
         self.pos = (self.pos + 1) % self.size
+        self._update_steady()
         return self.count
+
+    def _update_steady(self) -> None:
+        """Whether every window holds only ``fill`` (then pushing ``fill`` is a no-op)."""
+        full = self.count == (self.length if self.fill else 0)
+        steady = np.count_nonzero(full) == full.size
+        self._steady = (full.size if self.fill else 0) if steady else None
 
     def history(self) -> np.ndarray:
         """The window in time order, oldest first, as (B, 4, L) (a copy)."""
@@ -59,3 +72,4 @@ class SlidingCount:
         newest_first = np.cumsum(ring[::-1], axis=0)  # (L, 4, B)
         idx = np.broadcast_to((self.length - 1)[None, None, :], (1, 4, lanes))
         self.count = np.take_along_axis(newest_first, idx, axis=0)[0].astype(np.int64)
+        self._update_steady()
