@@ -154,15 +154,19 @@ def test_two_valid_rule_fails_both() -> None:
     out = run(o, base, 5, drop)
     assert out["valid"] == drop and out["voted"] == 1.0
     # signal 1 drifts away: no instantaneous miscompare with two valid signals
-    out = run(o, [4.0, 1.0, 1.1, 0.9], 1, drop)
-    assert not any(out["inst"]) and out["voted"] == 2.5
-    while all(out["valid"][:2]):
+    drifted = [5.0, 1.0, 1.1, 0.9]  # |x - voted| = 2 for both, above ON = 1.5
+    out = run(o, drifted, 1, drop)
+    assert not any(out["inst"]) and out["voted"] == 3.0
+    before = out
+    for _ in range(200):
+        if not all(out["valid"][:2]):
+            break
         before = out
-        out = o.step([4.0, 1.0, 1.1, 0.9], drop, False)
+        out = o.step(drifted, drop, False)
     assert before["quality"] == 2
     assert out["miscompare"][:2] == [True, True]
     assert out["valid"] == [False] * 4 and out["quality"] == 0
-    assert out["voted"] == 2.5  # frozen
+    assert out["voted"] == 3.0  # frozen
     # both come back: the partner heals only once neither miscompares, then healing
     out = run(o, base, 400)
     assert out["valid"] == OK4
