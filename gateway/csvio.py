@@ -110,7 +110,9 @@ def read_inputs(lines: Iterable[str], source: str = "<input>") -> CycleInputs:
                 continue  # blank line
             where = f"{source}:{line}"
             if len(row) != width:
-                raise InputError(f"{where}: expected {width} cells as in the header, got {len(row)}")
+                raise InputError(
+                    f"{where}: expected {width} cells as in the header, got {len(row)}"
+                )
             tk = _number(row[col_t], "t", where)
             if not math.isfinite(tk):
                 raise InputError(f"{where}: column 't': must be finite, got {row[col_t]!r}")

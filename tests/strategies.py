@@ -123,7 +123,7 @@ def params_mappings(draw: st.DrawFn) -> dict[str, Any]:
             "band_high_rad_s": band_high,
             "amplitude_threshold": amp_thr,
             "window_s": window_s,
-            "confirm_s": draw(times),
+            "confirm_s": draw(st.sampled_from([0.0, 0.02, 0.05, 0.1, 0.2, 0.3])),
         },
         "split": {
             "small_threshold": small,

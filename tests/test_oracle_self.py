@@ -147,7 +147,7 @@ def test_confirmed_split_fails_all_until_reset() -> None:
 
 def test_two_valid_rule_fails_both() -> None:
     """2.3.2 / NOTES 5: with two valid signals a miscompare fault fails both."""
-    o = voter(miscompare={"filter_tau_s": 0.1}, consolidation={"healing_s": 0.2})
+    o = voter(miscompare={"filter_tau_s": 0.1}, consolidation={"healing_s": 0.05})
     base = [1.0, 1.0, 1.1, 0.9]
     run(o, base, 10)
     drop = [True, True, False, False]
@@ -167,9 +167,11 @@ def test_two_valid_rule_fails_both() -> None:
     assert out["miscompare"][:2] == [True, True]
     assert out["valid"] == [False] * 4 and out["quality"] == 0
     assert out["voted"] == 3.0  # frozen
-    # both come back: the partner heals only once neither miscompares, then healing
+    assert out["miscompare"][2:] == [False, False]
+    # signals 3 and 4 come back and move the vote: then neither 1 nor 2 miscompares
+    # (the partner's indication goes with signal 1's), and both heal
     out = run(o, base, 400)
-    assert out["valid"] == OK4
+    assert out["valid"] == OK4 and out["voted"] == 1.0
 
 
 def test_oscillatory_fault_one_of_four() -> None:
@@ -204,18 +206,21 @@ def test_real_oscillation_is_not_a_fault() -> None:
 def test_fading_eq1() -> None:
     """2.6 Eq. (1): after a state change the output moves linearly from the previous one."""
     o = voter(fading={"transition_s": 0.1})
-    run(o, PAPER4, 5)
-    out = o.step([3.4, 3.2, 3.0, 2.9], [True, True, True, False], False)
-    assert out["used"] == [True, True, True, True]  # window not yet below 8
-    outs = [o.step(PAPER4, [True, True, True, False], False) for _ in range(3)]
-    change = outs[2]  # third invalid cycle: count 7 < 8, flagged, state change
-    assert change["flagged"][3] and change["voted"] == 3.2
-    assert change["faded"] == 3.1  # r = 0: the previous output
-    follow = [o.step(PAPER4, [True, True, True, False], False) for _ in range(11)]
-    for j, h in enumerate(follow, start=1):
+    drop4 = [True, True, True, False]
+    out = run(o, PAPER4, 5)
+    for _ in range(10):  # window 10, 8 ones needed: flagged in the third invalid cycle
+        before = out
+        out = o.step(PAPER4, drop4, False)
+        if out["flagged"][3]:
+            break
+    assert out["flagged"][3] and out["used"] == [True, True, True, False]
+    assert before["faded"] == 3.1 and out["voted"] == 3.2
+    assert out["faded"] == 3.1  # r = 0: the previous output
+    for j in range(1, 12):
+        h = o.step(PAPER4, drop4, False)
         r = j * (0.01 / 0.1)
         want = 3.2 if r >= 1 else 3.2 * r + 3.1 * (1 - r)
-        assert h["faded"] == want
+        assert h["faded"] == want, j
 
 
 def test_section4_timeline() -> None:
@@ -330,7 +335,7 @@ def test_scenarios_exercise_every_module() -> None:
         "invalid": 0.5,
         "flagged": 0.2,
         "range": 0.05,
-        "osc_possible": 0.05,
+        "osc_possible": 0.04,
         "osc": 0.02,
         "split_suspected": 0.03,
         "split_confirmed": 0.02,

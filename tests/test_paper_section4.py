@@ -7,6 +7,7 @@ times within 0.3 s of the paper's, values exact where the paper gives them.
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -175,6 +176,6 @@ def test_no_other_fault_types(run):
 def test_quality_levels_in_order(run):
     # the sequence of distinct quality levels the paper describes
     q = run["quality"]
-    levels = [int(q[0])] + [int(v) for a, v in zip(q[:-1], q[1:]) if v != a]
+    levels = [int(q[0])] + [int(v) for a, v in itertools.pairwise(q) if v != a]
     assert levels[0] == 4 and levels[-1] == 0
     assert set(levels) == {0, 2, 3, 4}

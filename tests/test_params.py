@@ -82,7 +82,9 @@ def test_bad_value_names_key_and_value(overrides, key, reason):
     assert msg.startswith(f"p.yaml: {key}: "), msg
     assert reason in msg
     value = next(iter(overrides.values()))
-    assert f"(got {value!r})" in msg or (isinstance(value, int) and f"(got {float(value)!r})" in msg)
+    assert f"(got {value!r})" in msg or (
+        isinstance(value, int) and f"(got {float(value)!r})" in msg
+    )
     assert "\n" not in msg
 
 

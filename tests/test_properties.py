@@ -21,7 +21,7 @@ def _run(p, sc):
 @given(params_and_scenarios(n_cycles=300))
 def test_voted_within_used_signals_and_quality_counts_them(case):
     p, sc = case
-    bank, outs = _run(p, sc)
+    _bank, outs = _run(p, sc)
     prev_vote_values = None
     for k, o in enumerate(outs):
         used = o.used[0]

@@ -29,6 +29,7 @@ import dataclasses
 import logging
 import math
 import os
+import shutil
 import sys
 import threading
 import time
@@ -244,8 +245,9 @@ def run(args: argparse.Namespace) -> int:
         if first not in live.values:
             return
         line = format_view(live.t.get(first, 0.0), first, live.values[first])
-        if tty:
-            err.write("\r\x1b[2K" + line + ("\n" if final else ""))
+        if tty:  # one line refreshed in place: never wider than the terminal
+            width = shutil.get_terminal_size((100, 24)).columns - 1
+            err.write("\r\x1b[2K" + line[:width] + ("\n" if final else ""))
         else:
             err.write(line + "\n")
         err.flush()
