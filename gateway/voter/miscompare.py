@@ -59,17 +59,24 @@ def two_valid_rule(
     """The partner of a failing signal among exactly two valid ones fails too.
 
     Returns (pair, partner): ``pair`` marks signals failed through their partner,
-    ``partner`` the signal (0..3) that tripped.
+    ``partner`` the signal (0..3) whose own indication failed them. When both
+    trip at once, each is failed through the other as well, so that neither
+    comes back while the other still miscompares.
     """
-    if pair.any():
-        partner_own = own[partner, np.arange(own.shape[1])[None, :]]
-        pair = pair & (own | partner_own)
-    trip = own & valid_prev
-    hit = (count4(valid_prev) == 2) & np.logical_or.reduce(trip, axis=0)
-    if hit.any():
-        other = valid_prev & ~trip & hit
-        pair = pair | other
-        partner = np.where(other, trip.argmax(axis=0), partner).astype(np.int8)
+    lanes = np.arange(own.shape[1])
+    if np.count_nonzero(pair):
+        pair = pair & (own | own[partner, lanes[None, :]])
+    two = count4(valid_prev) == 2
+    if np.count_nonzero(two) and np.count_nonzero(own & valid_prev):
+        first = np.argmax(valid_prev, axis=0)  # the two valid signals of each lane
+        last = 3 - np.argmax(valid_prev[::-1], axis=0)
+        set_last = two & own[first, lanes]  # `first` tripped: `last` fails through it
+        set_first = two & own[last, lanes]
+        if np.count_nonzero(set_last) or np.count_nonzero(set_first):
+            pair, partner = pair.copy(), partner.copy()
+            for sig, src, hit in ((last, first, set_last), (first, last, set_first)):
+                pair[sig[hit], lanes[hit]] = True
+                partner[sig[hit], lanes[hit]] = src[hit]
     if reset is not None:
         pair = pair & ~reset
     return pair, partner
