@@ -197,6 +197,34 @@ def test_filter_retained_while_flagged():
     assert tr.flagged[100:, 0].all()
 
 
+def test_filter_retained_while_out_of_range():
+    # signal 1 out of range (held at 3.4, then declared); its filter must not wind up
+    p = params(range__persistence_s=0.0, consolidation__healing_s=0.0)
+    n = 600
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    x[:100, 0] = 4.2  # error 1.2: filter settles between OFF 1.0 and ON 1.5
+    x[100:500, 0] = 50.0  # out of range: held at 4.2 and declared at once
+    x[500:, 0] = 3.0
+    bank = VoterBank(p)
+    tr = drive(p, x, bank=bank)
+    assert tr.range[100:500, 0].all()
+    assert not tr.miscompare[:, 0].any(), "no wind-up while out of range"
+    assert tr.valid[500:, 0].all()
+
+
+def test_filter_retained_while_split_confirmed():
+    p = params(split__persistence_s=0.1, miscompare__instant_threshold=0.5)
+    bank = VoterBank(p)
+    x = constant(300, (2.0, 3.5, 3.0, 2.6))  # spread out, but no split: filters build up
+    tr = drive(p, x[:100], bank=bank)
+    before = bank.state.filt.copy()
+    assert (before > 0.05).all() and not tr.miscompare.any()
+    tr = drive(p, constant(200, (0.0, 0.1, 3.0, 3.1)), bank=bank)
+    assert tr.split_suspected[:10].all() and tr.split_confirmed[10:].all()
+    assert not tr.inst.any() and not tr.miscompare.any()
+    assert (bank.state.filt == before).all(), "filters retained throughout the split"
+
+
 def test_reset_zeroes_filters_and_clears_miscompare():
     p = params(consolidation__healing_s=100.0)
     n = 1200
