@@ -27,7 +27,16 @@ from gateway.errors import RecordError
 APPLICATION_ID = 0x51564F54  # "QVOT"
 SCHEMA_VERSION = 1
 #: kinds written by :meth:`Record.log` (fault kinds come from gateway.pipeline)
-LOG_KINDS = ("start", "stop", "reload", "reset", "error")
+LOG_KINDS = (
+    "start",
+    "stop",
+    "reload",
+    "reload_rejected",
+    "reset",
+    "bus_lost",
+    "bus_restored",
+    "error",
+)
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS events (
