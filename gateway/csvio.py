@@ -16,11 +16,11 @@ import csv
 import io
 import math
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
 from gateway.errors import InputError
+from gateway.scenario import Scenario
 from gateway.voter import VoterOutput
 
 SIGNALS = ("s1", "s2", "s3", "s4")
@@ -37,19 +37,6 @@ OUTPUT_COLUMNS: tuple[str, ...] = (
     "split_suspected",
     "split_confirmed",
 )
-
-
-@dataclass(frozen=True)
-class CycleInputs:
-    """Parsed CSV input: t (n,), values (n, 4), validities (n, 4), reset (n,)."""
-
-    t: np.ndarray
-    values: np.ndarray
-    validities: np.ndarray
-    reset: np.ndarray
-
-    def __len__(self) -> int:
-        return int(self.t.shape[0])
 
 
 def _number(cell: str, column: str, where: str) -> float:
@@ -69,7 +56,7 @@ def _flag(cell: str, column: str, where: str) -> bool:
     raise InputError(f"{where}: column {column!r}: must be 0 or 1, got {cell!r}")
 
 
-def read_inputs(lines: Iterable[str], source: str = "<input>") -> CycleInputs:
+def read_inputs(lines: Iterable[str], source: str = "<input>") -> Scenario:
     """Parse the input CSV; any problem is an InputError naming ``source:line``."""
     reader = csv.reader(lines)
     try:
@@ -126,7 +113,8 @@ def read_inputs(lines: Iterable[str], source: str = "<input>") -> CycleInputs:
             reset.append(False if col_r is None else _flag(row[col_r], "reset", where))
     except csv.Error as exc:
         raise InputError(f"{source}:{reader.line_num}: {exc}") from None
-    return CycleInputs(
+    return Scenario(
+        rate_hz=None,
         t=np.asarray(t, dtype=np.float64),
         values=np.asarray(vals, dtype=np.float64).reshape(-1, 4),
         validities=np.asarray(valid, dtype=bool).reshape(-1, 4),

@@ -20,9 +20,12 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Scenario:
-    """Cycle-by-cycle voter inputs: t (n,), values (n, 4), validities (n, 4), reset (n,)."""
+    """Cycle-by-cycle voter inputs: t (n,), values (n, 4), validities (n, 4), reset (n,).
 
-    rate_hz: float
+    ``rate_hz`` is None where the source does not say (a CSV file: one row per cycle).
+    """
+
+    rate_hz: float | None
     t: np.ndarray
     values: np.ndarray
     validities: np.ndarray

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from gateway.scenario import paper_section4
-from gateway.voter import VoterBank, load_params
+from gateway.voter import VoterBank, VoterOutput, load_params
 
 ROOT = Path(__file__).resolve().parents[1]
 TOL = 0.3  # seconds
@@ -28,20 +28,7 @@ def run():
     outs = VoterBank(params).run(sc.values, sc.validities, sc.reset)
     cols = {
         name: np.array([getattr(o, name)[0] for o in outs])
-        for name in (
-            "voted",
-            "faded",
-            "quality",
-            "valid",
-            "inst",
-            "miscompare",
-            "range",
-            "flagged",
-            "osc_possible",
-            "osc",
-            "split_suspected",
-            "split_confirmed",
-        )
+        for name in VoterOutput.__dataclass_fields__
     }
     cols["t"] = sc.t
     return cols
