@@ -53,13 +53,6 @@ def median(values: Sequence[float]) -> float:
 class OracleVoter:
     """One voter lane; :meth:`step` runs one execution cycle and returns every output."""
 
-    #: docs/voter.md 5.5 says a pair is set when "own[i] is 1 for one of them" of the
-    #: two valid signals. True reads it as "at least one": when both miscompare at
-    #: once each becomes the other's partner, so neither can come back while the
-    #: other still miscompares (the paper's "not possible to define which of them
-    #: is correct"). False reads it as "exactly one".
-    PAIR_WHEN_BOTH = True
-
     def __init__(self, params: Params) -> None:
         self.p = params
         rate = params.rate_hz
@@ -271,11 +264,12 @@ class OracleVoter:
             two = [i for i in range(N_SIGNALS) if self.valid_prev[i]]
             if len(two) == 2:
                 i, j = two
-                # READING (docs 5.5 "own[i] is 1 for one of them"): see PAIR_WHEN_BOTH.
-                if self.own[i] and (self.PAIR_WHEN_BOTH or not self.own[j]):
+                # for each of the two whose own[] is 1; when both trip at once,
+                # each is the other's partner (docs/voter.md 5.5)
+                if self.own[i]:
                     self.pair[j] = True
                     self.partner[j] = i
-                if self.own[j] and (self.PAIR_WHEN_BOTH or not self.own[i]):
+                if self.own[j]:
                     self.pair[i] = True
                     self.partner[i] = j
             for j in range(N_SIGNALS):

@@ -31,9 +31,7 @@ N_CYCLES = 400
 COMMON = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-def _bank_inputs(
-    lanes: Sequence[Scenario], k: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _bank_inputs(lanes: Sequence[Scenario], k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cycle ``k`` of every lane's scenario as the bank's (B, 4), (B, 4), (B,) arrays."""
     values = np.array([sc.values[k] for sc in lanes], dtype=np.float64)
     validities = np.array([sc.validities[k] for sc in lanes], dtype=bool)

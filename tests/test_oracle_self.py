@@ -243,7 +243,7 @@ def test_section4_timeline() -> None:
             x[1] = 10.0
         out = o.step(x, OK4, False)
         at[round(t, 2)] = out
-        if 5.0 <= t and out["inst"][1]:
+        if t >= 5.0 and out["inst"][1]:
             events.setdefault("inst2", t)
         if out["miscompare"][1]:
             events.setdefault("mis2", t)
