@@ -113,7 +113,7 @@ def decode(message: Message, data: bytes | bytearray) -> dict[str, float]:
 
 
 class _ScalarColumn:
-    """One per-variable physical output (voted or faded), vectorised over variables."""
+    """Per-variable physical outputs (voted, then faded), vectorised over variables."""
 
     def __init__(self, specs: Sequence[RawSpec | None]) -> None:
         self.present = np.array([s is not None for s in specs], dtype=bool)
@@ -123,17 +123,25 @@ class _ScalarColumn:
         self.lo = np.array([s.raw_lo for s in ok])
         self.hi = np.array([s.raw_hi for s in ok])
         self.last = np.clip(np.rint(-self.offset / self.scale), self.lo, self.hi)
+        # an absent output divides by inf: its raw is 0 (its only value, lo = hi = 0)
+        # for every finite input, so it never takes the slow path of :meth:`raw`
+        self.scale[~self.present] = np.inf
 
     def raw(self, x: np.ndarray) -> tuple[np.ndarray, int]:
         """Raw values of every variable (float array of whole numbers) and how many were
         clamped or NaN (NaN is replaced by the variable's previous raw value)."""
         r = np.rint((x - self.offset) / self.scale)
+        c = np.minimum(np.maximum(r, self.lo), self.hi)  # NaN stays NaN
+        changed = c != r  # clamped, or NaN
+        if not changed.any():
+            self.last = c
+            return c, 0
         nan = np.isnan(r)
         n_nan = 0
         if nan.any():
             n_nan = int(np.count_nonzero(nan & self.present))
             r = np.where(nan, self.last, r)
-        c = np.clip(r, self.lo, self.hi)
+            c = np.minimum(np.maximum(r, self.lo), self.hi)
         n = n_nan + int(np.count_nonzero((c != r) & self.present))
         self.last = c
         return c, n
@@ -207,6 +215,184 @@ class _OutputPlan:
     pick: Any  # ... and an itemgetter of their columns
     pack: Any
     counter_mod: int
+    cols: tuple[int, ...]  # the matrix column of each of ``names``
+    domain: tuple[tuple[int, int], ...]  # the raw values each of ``names`` can get
+
+
+def _frame_args(message: Message) -> tuple[int, bool, int, bool]:
+    """(id, extended, length, fd) of the frames :func:`make_frame` builds for ``message``."""
+    fd = message.is_fd or message.length > 8
+    return message.frame_id, message.is_extended_frame, message.length, fd
+
+
+def _positional_frames_work() -> bool:
+    """Whether python-can's ``Message(timestamp, arbitration_id, is_extended_id,
+    is_remote_frame, is_error_frame, channel, dlc, data, is_fd, is_rx, bitrate_switch)``
+    positional order holds (the cheapest call; :class:`_VectorPacker` passes ``fd`` as both
+    ``is_fd`` and ``bitrate_switch``), checked once against keywords."""
+    slots = (
+        "timestamp",
+        "arbitration_id",
+        "is_extended_id",
+        "is_remote_frame",
+        "is_error_frame",
+        "channel",
+        "dlc",
+        "data",
+        "is_fd",
+        "is_rx",
+        "bitrate_switch",
+        "error_state_indicator",
+    )
+    try:
+        for fid, ext, fd in ((0x123, True, True), (0x45, False, False)):
+            data = bytearray(b"\x01\x02\x03")
+            a = can.Message(0.0, fid, ext, False, False, None, 3, data, fd, True, fd)
+            b = can.Message(
+                arbitration_id=fid,
+                is_extended_id=ext,
+                data=bytearray(data),
+                is_fd=fd,
+                bitrate_switch=fd,
+                check=False,
+            )
+            if not all(getattr(a, k) == getattr(b, k) for k in slots):
+                return False
+    except Exception:
+        return False
+    return True
+
+
+_POSITIONAL_FRAMES = _positional_frames_work()
+
+
+class _VectorPacker:
+    """Packs every output message at once with numpy, for the common layout only.
+
+    Qualifies when every output message is at most 8 bytes, not multiplexed, and all
+    its signals are little-endian integers that do not overlap: then a message's
+    payload is the little-endian 64-bit integer ``OR_s ((raw_s mod 2**len_s) << start_s)``,
+    the constant-filled signals folded into one constant. :meth:`build` proves it
+    against the per-frame packer (``_OutputPlan.pack``) on probe rows: every signal at
+    the low and the high end of the values it can get (and mixes, and random rows); any
+    difference, and any message that does not qualify, keeps the per-frame path.
+    """
+
+    def __init__(self, plans: Sequence[_OutputPlan]) -> None:
+        n = len(plans)
+        width = max(len(p.names) for p in plans)
+        flat = np.zeros((n, width), dtype=np.intp)
+        mask = np.zeros((n, width), dtype=np.uint64)
+        shift = np.zeros((n, width), dtype=np.uint64)
+        const = np.zeros(n, dtype=np.uint64)
+        for v, p in enumerate(plans):
+            msg = p.message
+            if msg.length > 8 or msg.is_multiplexed():
+                raise ValueError(f"{msg.name}: longer than 8 bytes or multiplexed")
+            for sig in msg.signals:
+                if sig.byte_order != "little_endian" or sig.is_float or sig.is_multiplexer:
+                    raise ValueError(f"{msg.name}: {sig.name} is not a little-endian integer")
+                if sig.multiplexer_ids or sig.start + sig.length > 8 * msg.length:
+                    raise ValueError(f"{msg.name}: {sig.name} is multiplexed or outside")
+            used = 0
+            bits = {}
+            for sig in msg.signals:
+                m = (1 << sig.length) - 1
+                bits[sig.name] = (sig.start, m)
+                if used & (m << sig.start):
+                    raise ValueError(f"{msg.name}: {sig.name} overlaps another signal")
+                used |= m << sig.start
+            if len(set(p.names)) != len(p.names):
+                raise ValueError(f"{msg.name}: one signal filled twice")
+            c = 0
+            for name, raw in p.const.items():
+                start, m = bits[name]
+                c |= (int(raw) & m) << start
+            const[v] = c
+            for k, (name, col) in enumerate(zip(p.names, p.cols, strict=True)):
+                start, m = bits[name]
+                flat[v, k] = col * n + v  # the matrix is (columns x variables)
+                mask[v, k] = m
+                shift[v, k] = start
+            flat[v, len(p.names) :] = v  # padding: any column, mask 0
+        self._flat, self._mask, self._shift, self._const = flat, mask, shift, const
+        self._frames = [_frame_args(p.message) for p in plans]
+        self._gather = np.zeros((n, width), dtype=np.int64)
+
+    @classmethod
+    def build(cls, plans: Sequence[_OutputPlan], ncols: int) -> _VectorPacker | None:
+        """The packer, or None when a message does not qualify or a probe differs.
+
+        ``ncols`` is the number of rows of the output matrix (one per column of the layout).
+        """
+        if not plans:
+            return None
+        try:
+            vp = cls(plans)
+        except (ValueError, AttributeError, TypeError, OverflowError):
+            return None
+        # per message, probe rows of its matrix signals: all low, all high, alternating,
+        # then random picks of the two ends and random values in between
+        rng = np.random.default_rng(20240521)
+        rows_of = []
+        for p in plans:
+            lo = np.array([d[0] for d in p.domain], dtype=np.int64)
+            hi = np.array([d[1] for d in p.domain], dtype=np.int64)
+            k = len(p.domain)
+            ends = [np.zeros(k, dtype=bool), np.ones(k, dtype=bool), np.arange(k) % 2 == 1]
+            ends += [np.arange(k) % 2 == 0, *(rng.random((4, k)) < 0.5)]
+            rows = [np.where(e, hi, lo) for e in ends]
+            rows += list(rng.integers(lo, hi, size=(12, k), endpoint=True))
+            rows_of.append([r.tolist() for r in rows])
+        m = np.zeros((ncols, len(plans)), dtype=np.int64)
+        try:
+            for j in range(len(rows_of[0])):
+                for v, p in enumerate(plans):
+                    m[list(p.cols), v] = rows_of[v][j]
+                got = vp.payloads(m)
+                for v, p in enumerate(plans):
+                    d = dict(zip(p.names, rows_of[v][j], strict=True))
+                    d.update(p.const)
+                    if bytes(got[8 * v : 8 * v + p.message.length]) != p.pack(d):
+                        return None
+        except Exception:  # the per-frame packer refuses a probe: keep to it
+            return None
+        return vp
+
+    def payloads(self, m: np.ndarray) -> bytearray:
+        """8 bytes per message (its payload first) from the int64 (columns x variables)
+        output matrix of :class:`OutputEncoder`."""
+        g = self._gather
+        np.take(m, self._flat, out=g)  # indices into m flattened in C order
+        u = g.view(np.uint64)  # two's complement: the bits of negative raws
+        np.bitwise_and(u, self._mask, out=u)
+        np.left_shift(u, self._shift, out=u)
+        w = np.bitwise_or.reduce(u, axis=1)
+        w |= self._const
+        return bytearray(w.astype("<u8", copy=False))
+
+    def frames(self, m: np.ndarray) -> list[can.Message]:
+        buf = self.payloads(m)
+        out = []
+        if _POSITIONAL_FRAMES:
+            msg = can.Message
+            a = 0
+            for fid, ext, n, fd in self._frames:
+                out.append(msg(0.0, fid, ext, False, False, None, n, buf[a : a + n], fd, True, fd))
+                a += 8
+        else:
+            for v, (fid, ext, n, fd) in enumerate(self._frames):
+                out.append(
+                    can.Message(
+                        arbitration_id=fid,
+                        is_extended_id=ext,
+                        data=buf[8 * v : 8 * v + n],
+                        is_fd=fd,
+                        bitrate_switch=fd,
+                        check=False,
+                    )
+                )
+        return out
 
 
 class OutputEncoder:
@@ -214,7 +400,8 @@ class OutputEncoder:
 
     Everything looked up by name is looked up here, once. :meth:`encode` builds
     one (variables x columns) integer matrix with numpy (raw values, clamped and
-    counted), then per frame one dict and one pack.
+    counted), then packs every payload at once (:class:`_VectorPacker`) or, for a
+    layout it does not cover, per frame one dict and one pack.
     """
 
     def __init__(self, config: GatewayConfig, db: Database) -> None:
@@ -237,6 +424,18 @@ class OutputEncoder:
             names = tuple(s.name for s in sig.values())
             cols = [_column(role, lane) for (role, lane) in sig]
             counter = sig.get(("counter", None))
+            counter_mod = (1 << counter.length) if counter is not None else 1
+            domain = []
+            for (role, _lane), s in sig.items():
+                if role in ("voted", "faded"):
+                    r = RawSpec.of(s)
+                    domain.append((int(r.raw_lo), int(r.raw_hi)))
+                elif role == "quality":
+                    domain.append((0, qhi[-1]))
+                elif role == "counter":
+                    domain.append((0, counter_mod - 1))
+                else:  # booleans
+                    domain.append((0, 1))
             self.plans.append(
                 _OutputPlan(
                     message=msg,
@@ -244,40 +443,48 @@ class OutputEncoder:
                     names=names,
                     pick=itemgetter(*cols),  # >= 6 columns: voted, quality, valid x4
                     pack=packer(msg),
-                    counter_mod=(1 << counter.length) if counter is not None else 1,
+                    counter_mod=counter_mod,
+                    cols=tuple(cols),
+                    domain=tuple(domain),
                 )
             )
-        self._voted = _ScalarColumn(voted)
-        self._faded = _ScalarColumn(faded)
+        self._scalars = _ScalarColumn(voted + faded)  # voted, then faded
         self._qhi = np.array(qhi)
         self._mod = np.array([p.counter_mod for p in self.plans])
-        self._lane_roles = [r for r in _LANE_COLS if r in used_lane_roles]
-        self._matrix = np.zeros((len(self.plans), _NCOLS), dtype=np.int64)
+        self._lane_roles = [
+            (r, len(_SCALAR_COLS) + 4 * _LANE_COLS.index(r))
+            for r in _LANE_COLS
+            if r in used_lane_roles
+        ]
+        #: the output matrix, transposed: one row per column of the layout, one column per
+        #: variable (every row is written in one contiguous copy)
+        self._matrix = np.zeros((_NCOLS, len(self.plans)), dtype=np.int64)
+        #: the vectorised packer, None: the per-frame path (see :class:`_VectorPacker`)
+        self.vector = _VectorPacker.build(self.plans, _NCOLS)
         self.clamped = 0  # values clamped into their signal (or NaN replaced)
         self.counter = 0
 
     def encode(self, out: Any, reset: np.ndarray) -> list[can.Message]:
         """One frame per variable, in config order."""
         m = self._matrix
-        rv, n1 = self._voted.raw(np.asarray(out.voted, dtype=float))
-        rf, n2 = self._faded.raw(np.asarray(out.faded, dtype=float))
+        n = m.shape[1]
+        c, n1 = self._scalars.raw(np.concatenate((out.voted, out.faded), dtype=float))
         q = np.asarray(out.quality)
-        qc = np.clip(q, 0, self._qhi)
-        self.clamped += n1 + n2 + int(np.count_nonzero(qc != q))
-        m[:, 0] = rv
-        m[:, 1] = rf
-        m[:, 2] = qc
-        m[:, 3] = out.split_suspected
-        m[:, 4] = out.split_confirmed
-        m[:, 5] = reset
-        m[:, 6] = self.counter % self._mod
+        qc = np.minimum(np.maximum(q, 0), self._qhi)
+        self.clamped += n1 + int(np.count_nonzero(qc != q))
+        m[0:2] = c.reshape(2, n)
+        m[2] = qc
+        m[3] = out.split_suspected
+        m[4] = out.split_confirmed
+        m[5] = reset
+        m[6] = self.counter % self._mod
         self.counter += 1
-        base = len(_SCALAR_COLS)
-        for role in self._lane_roles:
-            j = base + 4 * _LANE_COLS.index(role)
-            m[:, j : j + 4] = getattr(out, role)
+        for role, j in self._lane_roles:
+            m[j : j + 4] = getattr(out, role).T
+        if self.vector is not None:
+            return self.vector.frames(m)
         frames = []
-        for p, row in zip(self.plans, m.tolist(), strict=True):
+        for p, row in zip(self.plans, m.T.tolist(), strict=True):
             d = dict(zip(p.names, p.pick(row), strict=True))
             d.update(p.const)
             frames.append(make_frame(p.message, p.pack(d)))

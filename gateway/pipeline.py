@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from operator import attrgetter
 from typing import Any
 
 import can
@@ -138,7 +139,9 @@ class Pipeline:
         self._routes = self._build_routes()
         self._outputs = codec.OutputEncoder(config, db)
         self._status = codec.StatusEncoder(config, db) if config.status is not None else None
-        self._prev = _initial_output(n)
+        self._prev_all, self._prev = _initial_output(n)
+        self._cur_all = np.empty_like(self._prev_all)
+        self._cur_signals = self._cur_all[:, : 4 * (1 + len(SIGNAL_KINDS))]
         self._last_output: Any = None
 
     # -- construction ------------------------------------------------------------
@@ -257,12 +260,15 @@ class Pipeline:
 
     def step(self, t: float) -> StepResult:
         """Step the bank once on the newest samples; encode the outputs; diff the faults."""
-        values, valid, reset = self.inputs(t)
-        timed_out = int(np.count_nonzero(self.validity & ~valid))
-        out = self.bank.step(values, valid, reset)
-        self.fresh[:] = False
+        # what inputs(t) returns, inline: the bank gets copies of the sample table
+        valid = self.validity & ((t - self.t_last) <= self.timeout)
+        reset = self._reset_next.copy()
+        # valid is validity with the timed-out lanes removed
+        timed_out = int(np.count_nonzero(self.validity)) - int(np.count_nonzero(valid))
+        out = self.bank.step(self.values.copy(), valid, reset)
+        self.fresh.fill(False)
         self._n_fresh = 0
-        self._reset_next[:] = False
+        self._reset_next.fill(False)
         st = self.stats
         st.steps += 1
         st.timeouts += timed_out
@@ -277,16 +283,27 @@ class Pipeline:
         return StepResult(out, frames, events, reset)
 
     def _events(self, t: float, out: Any, reset: np.ndarray | None) -> list[FaultEvent]:
-        prev = self._prev
-        events: list[FaultEvent] = []
         names = self.names
+        events: list[FaultEvent] = []
         if reset is not None:
             for v in np.flatnonzero(reset).tolist():
                 events.append(FaultEvent(t, names[v], None, "reset", "applied"))
-        cur: dict[str, np.ndarray] = {}
+        # every compared kind side by side (the layout of ``self._prev_all``): one
+        # comparison for the whole step, the kinds are walked only when something changed
+        cur = self._cur_all
+        np.concatenate(_PER_SIGNAL(out), axis=1, out=self._cur_signals, casting="unsafe")
+        j = self._cur_signals.shape[1]
+        for kind in VARIABLE_KINDS:
+            cur[:, j] = getattr(out, kind)
+            j += 1
+        prev_all = self._prev_all
+        if cur.tobytes() == prev_all.tobytes():  # bools: 0 or 1 bytes
+            return events
+        prev = self._prev
+        j = 0
         for kind in ("valid", *SIGNAL_KINDS):
-            a = np.asarray(getattr(out, kind), dtype=bool)
-            cur[kind] = a
+            a = cur[:, j : j + 4]
+            j += 4
             changed = a != prev[kind]
             if changed.any():
                 on, off = ("restored", "lost") if kind == "valid" else ("declared", "cleared")
@@ -294,14 +311,14 @@ class Pipeline:
                     state = on if a[v, i] else off
                     events.append(FaultEvent(t, names[v], int(i) + 1, kind, state))
         for kind in VARIABLE_KINDS:
-            a = np.asarray(getattr(out, kind), dtype=bool)
-            cur[kind] = a
+            a = cur[:, j]
+            j += 1
             changed = a != prev[kind]
             if changed.any():
                 for v in np.flatnonzero(changed).tolist():
                     state = "declared" if a[v] else "cleared"
                     events.append(FaultEvent(t, names[v], None, kind, state))
-        self._prev = {k: a.copy() for k, a in cur.items()}
+        prev_all[...] = cur  # the views in self._prev follow
         return events
 
     # -- status -----------------------------------------------------------------------
@@ -353,10 +370,27 @@ class Pipeline:
         self.bus_off = old.bus_off
 
 
-def _initial_output(n: int) -> dict[str, np.ndarray]:
-    """The voter's power-on state (docs/voter.md): all valid, no fault indicated."""
-    prev = {kind: np.zeros((n, 4), dtype=bool) for kind in SIGNAL_KINDS}
-    prev["valid"] = np.ones((n, 4), dtype=bool)
-    for kind in VARIABLE_KINDS:
-        prev[kind] = np.zeros(n, dtype=bool)
-    return prev
+#: the kinds compared between steps, in event order, and the columns of ``_prev_all``
+_EVENT_KINDS = ("valid", *SIGNAL_KINDS, *VARIABLE_KINDS)
+_PER_SIGNAL = attrgetter("valid", *SIGNAL_KINDS)
+
+
+def _initial_output(n: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The voter's power-on state (docs/voter.md): all valid, no fault indicated.
+
+    One (n, 4 per signal kind + 1 per variable kind) bool array in :data:`_EVENT_KINDS`
+    order, and a view of it per kind ((n, 4) or (n,)).
+    """
+    width = 4 * (1 + len(SIGNAL_KINDS)) + len(VARIABLE_KINDS)
+    every = np.zeros((n, width), dtype=bool)
+    every[:, 0:4] = True  # valid
+    prev: dict[str, np.ndarray] = {}
+    j = 0
+    for kind in _EVENT_KINDS:
+        if kind in VARIABLE_KINDS:
+            prev[kind] = every[:, j]
+            j += 1
+        else:
+            prev[kind] = every[:, j : j + 4]
+            j += 4
+    return every, prev

@@ -6,11 +6,21 @@ import dataclasses
 import math
 import random
 
+import cantools
 import numpy as np
 import pytest
-from gwkit import BENCH16_YAML, BENCH_YAML
+from gwkit import BENCH16_DBC, BENCH16_YAML, BENCH_DBC, BENCH_YAML, bench_config
 
-from gateway.codec import InputEncoder, OutputEncoder, RawSpec, decode, encode_inputs, packer
+from gateway.codec import (
+    InputEncoder,
+    OutputEncoder,
+    RawSpec,
+    _OutputPlan,
+    _VectorPacker,
+    decode,
+    encode_inputs,
+    packer,
+)
 from gateway.config import load_config
 from gateway.dbc import load_dbc
 from gateway.errors import InputError
@@ -188,6 +198,121 @@ def test_fast_packer_equals_cantools_encode(bench) -> None:
                 spec = RawSpec.of(sig)
                 d[sig.name] = rng.randint(int(spec.raw_lo), int(spec.raw_hi))
             assert pack(d) == msg.encode(d, scaling=False, strict=True)
+
+
+def _whole_message_plan(msg) -> _OutputPlan:
+    """A plan filling every signal of ``msg`` from the output matrix (column k: signal k)."""
+    names = tuple(s.name for s in msg.signals)
+    domain = []
+    for sig in msg.signals:
+        spec = RawSpec.of(sig)
+        domain.append((int(spec.raw_lo), int(spec.raw_hi)))
+    return _OutputPlan(
+        message=msg,
+        const={},
+        names=names,
+        pick=None,
+        pack=packer(msg),
+        counter_mod=1,
+        cols=tuple(range(len(names))),
+        domain=tuple(domain),
+    )
+
+
+def _random_raws(msg, rng: random.Random) -> dict[str, int]:
+    """A raw value inside each signal's range; the ends of it often."""
+    d = {}
+    for sig in msg.signals:
+        spec = RawSpec.of(sig)
+        lo, hi = int(spec.raw_lo), int(spec.raw_hi)
+        d[sig.name] = rng.choice((lo, hi, rng.randint(lo, hi), rng.randint(lo, hi)))
+    return d
+
+
+@pytest.mark.parametrize("dbc_path", [BENCH_DBC, BENCH16_DBC])
+def test_vector_packer_equals_strict_cantools_encode_on_every_message(dbc_path) -> None:
+    db = load_dbc(dbc_path)
+    rng = random.Random(5)
+    for msg in db.messages:
+        plan = _whole_message_plan(msg)
+        ncols = len(plan.names)
+        vp = _VectorPacker.build([plan], ncols)
+        assert vp is not None, msg.name
+        m = np.zeros((ncols, 1), dtype=np.int64)
+        for _ in range(200):
+            d = _random_raws(msg, rng)
+            m[:, 0] = [d[name] for name in plan.names]
+            want = msg.encode(d, scaling=False, strict=True)
+            assert bytes(vp.payloads(m)[: msg.length]) == want, (msg.name, d)
+            (frame,) = vp.frames(m)
+            assert bytes(frame.data) == want and frame.dlc == msg.length
+            assert frame.arbitration_id == msg.frame_id
+            assert frame.is_extended_id == msg.is_extended_frame
+
+
+@pytest.mark.parametrize("path", [BENCH_YAML, BENCH16_YAML])
+def test_output_encoder_vector_path_equals_strict_cantools_encode(path) -> None:
+    """Every output message at once, the constant-filled signals included."""
+    cfg = load_config(path)
+    db = load_dbc(cfg.dbc)
+    enc = OutputEncoder(cfg, db)
+    assert enc.vector is not None
+    rng = random.Random(9)
+    m = np.zeros_like(enc._matrix)
+    for _ in range(200):
+        want = []
+        for v, p in enumerate(enc.plans):
+            d = _random_raws(p.message, rng)
+            d.update(p.const)
+            m[list(p.cols), v] = [d[name] for name in p.names]
+            want.append(p.message.encode(d, scaling=False, strict=True))
+        got = enc.vector.frames(m)
+        assert [bytes(f.data) for f in got] == want
+        assert [f.arbitration_id for f in got] == [p.message.frame_id for p in enc.plans]
+
+
+_MIXED_DBC = """VERSION ""
+
+BU_: GW
+
+BO_ 512 LITTLE: 8 GW
+ SG_ L_A : 0|16@1- (1,0) [-1000|1000] "" GW
+ SG_ L_B : 16|3@1+ (1,0) [0|7] "" GW
+ SG_ L_C : 19|1@1+ (1,0) [0|1] "" GW
+
+BO_ 513 MIXED: 8 GW
+ SG_ M_A : 0|16@1- (1,0) [-1000|1000] "" GW
+ SG_ M_B : 23|8@0+ (1,0) [0|255] "" GW
+"""
+
+
+def test_vector_packer_refuses_a_big_endian_signal() -> None:
+    db = cantools.database.load_string(_MIXED_DBC, database_format="dbc")
+    little = _whole_message_plan(db.get_message_by_name("LITTLE"))
+    mixed = _whole_message_plan(db.get_message_by_name("MIXED"))
+    assert _VectorPacker.build([little], 3) is not None
+    assert _VectorPacker.build([mixed], 3) is None
+    assert _VectorPacker.build([little, mixed], 3) is None  # one message is enough
+
+
+def test_output_encoder_falls_back_on_a_big_endian_output(tmp_path) -> None:
+    text = BENCH_DBC.read_text()
+    assert " SG_ AOA_Voted : 0|16@1- " in text
+    dbc = tmp_path / "motorola.dbc"
+    dbc.write_text(text.replace(" SG_ AOA_Voted : 0|16@1- ", " SG_ AOA_Voted : 7|16@0- "))
+    cfg = bench_config(tmp_path, dbc=str(dbc))
+    db = load_dbc(cfg.dbc)
+    enc = OutputEncoder(cfg, db)
+    assert enc.vector is None
+    assert OutputEncoder(load_config(BENCH_YAML), load_dbc(BENCH_DBC)).vector is not None
+    p, results = _run_random(cfg, db, 30, seed=3)
+    assert p._outputs.vector is None
+    for res in results:
+        frame = res.frames[0]
+        msg = db.get_message_by_frame_id(frame.arbitration_id)
+        d = msg.decode(bytes(frame.data), decode_choices=False)
+        assert msg.encode(d, strict=True) == bytes(frame.data)
+        assert d["AOA_Voted"] == pytest.approx(res.output.voted[0], abs=0.005 + 1e-9)
 
 
 def test_status_frame_saturates_and_wraps(bench) -> None:
