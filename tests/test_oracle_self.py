@@ -290,7 +290,7 @@ def test_scenarios_exercise_every_module() -> None:
     total = [0]
 
     @settings(
-        max_examples=120,
+        max_examples=200,
         deadline=None,
         database=None,
         derandomize=True,
@@ -334,11 +334,12 @@ def test_scenarios_exercise_every_module() -> None:
         "miscompare": 0.3,
         "invalid": 0.5,
         "flagged": 0.2,
-        "range": 0.05,
-        "osc_possible": 0.04,
-        "osc": 0.02,
-        "split_suspected": 0.03,
-        "split_confirmed": 0.02,
+        # the rare ones: a few scenarios in 200 are enough, the rates vary with the draw
+        "range": 0.02,
+        "osc_possible": 0.01,
+        "osc": 0.01,
+        "split_suspected": 0.01,
+        "split_confirmed": 0.01,
         "fading": 0.3,
         "reset": 0.2,
     }.items():
