@@ -92,6 +92,11 @@ def time_oracle(params: Params, sc, cycles: int) -> float:
     return (time.perf_counter() - t0) / len(xs)
 
 
+def _ratio(r: float) -> str:
+    """The oracle's cost over the bank's: below 10 with two decimals (the oracle wins at B=1)."""
+    return f"{r:.2f}x" if r < 10 else f"{r:.0f}x"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=600.0, help="scenario length in s")
@@ -127,7 +132,7 @@ def main() -> int:
         mark = ("met" if met else "MISSED") if target else ""
         print(
             f"{lanes:>6} {med * 1e6:>11.1f} us {mean * 1e6:>9.1f} us {per_lane * 1e9:>12.0f} ns"
-            f" {ratio:>12.0f}x  {target} {mark}"
+            f" {_ratio(ratio):>13}  {target} {mark}"
         )
     print()
     print("targets met" if ok else "a target was missed")
