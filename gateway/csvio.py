@@ -13,7 +13,6 @@ line (named with its number) never leaves a half-written output behind.
 from __future__ import annotations
 
 import csv
-import io
 import math
 from collections.abc import Iterable, Iterator, Sequence
 
@@ -136,10 +135,3 @@ def output_rows(t: Sequence[float], outputs: Sequence[VoterOutput], lane: int = 
         cells.append("1" if o.split_suspected[lane] else "0")
         cells.append("1" if o.split_confirmed[lane] else "0")
         yield ",".join(cells) + "\n"
-
-
-def write_text(lines: Iterable[str]) -> str:
-    """Join output lines into one string (the caller writes it in one go)."""
-    buf = io.StringIO()
-    buf.writelines(lines)
-    return buf.getvalue()

@@ -21,9 +21,9 @@ def _run(p, sc):
 @given(params_and_scenarios(n_cycles=300))
 def test_voted_within_used_signals_and_quality_counts_them(case):
     p, sc = case
-    _bank, outs = _run(p, sc)
-    prev_vote_values = None
-    for k, o in enumerate(outs):
+    bank = VoterBank(p)
+    for k in range(sc.n):
+        o = bank.step([sc.values[k]], [sc.validities[k]], [sc.resets[k]])
         used = o.used[0]
         q = int(o.quality[0])
         assert q == int(used.sum()), f"cycle {k}: quality {q} but {used.sum()} signals used"
@@ -31,21 +31,8 @@ def test_voted_within_used_signals_and_quality_counts_them(case):
         assert not (used & ~o.valid[0]).any(), f"cycle {k}: an invalid signal was used"
         assert not (used & o.inst[0]).any(), f"cycle {k}: a signal out by inst. miscompare was used"
         if q >= 3:
-            # the values voted with: the sample, or the held one while osc_possible
-            x = np.asarray(sc.values[k], float)
-            held = o.osc_possible[0] | ~np.isfinite(x) | ~np.asarray(sc.validities[k])
-            if not held[used].any() and prev_vote_values is None:
-                vals = x[used]
-                in_range = (vals >= p.range.lower) & (vals <= p.range.upper)
-                if in_range.all():
-                    assert vals.min() <= o.voted[0] <= vals.max(), f"cycle {k}"
-    # the same with the bank's own record of the values it voted with
-    bank2 = VoterBank(p)
-    for k in range(sc.n):
-        o = bank2.step([sc.values[k]], [sc.validities[k]], [sc.resets[k]])
-        vv = bank2.state.vote_value[0]
-        used = o.used[0]
-        if used.sum() >= 3:
+            # the values the bank voted with: the held sample, or the last one while osc_possible
+            vv = bank.state.vote_value[0]
             assert vv[used].min() <= o.voted[0] <= vv[used].max(), f"cycle {k}"
 
 

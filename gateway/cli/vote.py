@@ -54,7 +54,7 @@ def _write_output(name: str, text: str) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from gateway.csvio import output_rows, write_text
+    from gateway.csvio import output_rows
     from gateway.voter import VoterBank, load_params
 
     params = load_params(args.params)
@@ -70,5 +70,5 @@ def run(args: argparse.Namespace) -> int:
             )
     bank = VoterBank(params)
     outputs = bank.run(inputs.values, inputs.validities, inputs.reset)
-    _write_output(args.output, write_text(output_rows(inputs.t, outputs)))
+    _write_output(args.output, "".join(output_rows(inputs.t, outputs)))
     return 0

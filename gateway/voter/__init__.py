@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from gateway.voter.bank import BankState, VoterBank, VoterOutput, replace_params
+from gateway.voter.bank import BankState, VoterBank, VoterOutput
 from gateway.voter.params import Params
 
 
@@ -24,4 +24,4 @@ def load_params(path: str | Path) -> Params:
     return _load(path)
 
 
-__all__ = ["BankState", "Params", "VoterBank", "VoterOutput", "load_params", "replace_params"]
+__all__ = ["BankState", "Params", "VoterBank", "VoterOutput", "load_params"]

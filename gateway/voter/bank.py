@@ -53,10 +53,6 @@ class VoterOutput:
     split_confirmed: np.ndarray  # (B,)
     used: np.ndarray  # (B, 4) signals in this cycle's vote
 
-    def lane(self, i: int) -> VoterOutput:
-        """The outputs of one lane, keeping a lane axis of length 1."""
-        return VoterOutput(**{f.name: getattr(self, f.name)[i : i + 1] for f in fields(self)})
-
 
 @dataclass
 class BankState:
@@ -511,11 +507,4 @@ class VoterBank:
         )
 
 
-def replace_params(bank: VoterBank, params: Params | Sequence[Params]) -> VoterBank:
-    """A bank with new parameters that carries on from ``bank``'s state (reload)."""
-    new = VoterBank(params, lanes=bank.lanes if isinstance(params, Params) else None)
-    new.state = bank.state
-    return new
-
-
-__all__ = ["BankState", "VoterBank", "VoterOutput", "replace_params"]
+__all__ = ["BankState", "VoterBank", "VoterOutput"]
