@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -33,6 +34,8 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import can
 
 ROOT = Path(__file__).resolve().parent.parent
 BENCH16 = ROOT / "tests" / "fixtures" / "bench16.yaml"
@@ -91,9 +94,14 @@ class SensorSender:
             delay = nxt - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
+            if self.stop.is_set():
+                break
             for v in range(len(self.config.variables)):
                 for frame in self.encoder.encode(v, self.values[v], ok):
-                    self.bus.send(frame)
+                    try:
+                        self.bus.send(frame)
+                    except can.CanOperationError:  # the bench closed the bus: done
+                        return
                     self.sent += 1
             nxt += period
 
@@ -116,31 +124,139 @@ class Result:
             f"{self.case:<10} {self.nvars:>3} {self.mode:<6} "
             f"{ms('lateness_p50')} {ms('lateness_p99')} {ms('lateness_max')}   "
             f"{ms('latency_p50')} {ms('latency_p99')} {ms('latency_max')}   "
-            f"{int(s['overruns']):>4} {int(s['late_cycles']):>5} {int(s['steps']):>6}   "
-            f"{ms('cpu_p50')} {ms('cpu_p99')}"
+            f"{self.counted('overruns'):>7} {self.counted('late'):>7} {int(s['steps']):>6}   "
+            f"{ms('cpu_p50')} {ms('cpu_p99')}   {s.get('steal_s', math.nan):6.3f}"
         )
+
+    def counted(self, name: str) -> str:
+        """``n/h``: n incidents, h of them during host steal time or a VM stall."""
+        s = self.stats
+        n = int(s["overruns" if name == "overruns" else "late_cycles"])
+        h = s.get(f"{name}_host", math.nan)
+        return f"{n}" if h != h else f"{n}/{int(h)}"
 
 
 HEADER = (
     f"{'case':<10} {'var':>3} {'mode':<6} "
     f"{'lateness p50/p99/max (ms)':<22}   {'latency p50/p99/max (ms)':<21}   "
-    f"{'over':>4} {'late':>5} {'cycles':>6}   cpu/cycle p50/p99 (ms)"
+    f"{'over/h':>7} {'late/h':>7} {'cycles':>6}   cpu p50/p99 (ms)   steal (s)"
+)
+LEGEND = (
+    "over/h, late/h: overruns and late cycles / how many of them coincide with host\n"
+    "steal time or a stall of a watcher process (bench/gateway.py: HostWatch)"
 )
 
 
+# ------------------------------------------------------------------ host stalls
+
+WATCH_INTERVAL_S = 0.001
+WATCH_GAP_S = 0.003
+
+
+def watch_process(duration: float) -> int:
+    """The child that watches the host: prints one JSON line of what it saw.
+
+    Every millisecond it reads the guest's steal time (``/proc/stat``, the time the
+    hypervisor ran something else while a vCPU of this VM wanted to run) and
+    notes each rise, as (previous sample, this sample, ticks), and each gap of more
+    than 3 ms in its own sampling, as (before, after): an interval in which this
+    process did not run either.
+    """
+    import os
+    import signal
+
+    stop = [False]
+    signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__(0, True))
+    hz = os.sysconf("SC_CLK_TCK")
+
+    def steal() -> int:
+        with open("/proc/stat", "rb") as f:
+            return int(f.readline().split()[8])
+
+    rises: list[tuple[float, float, int]] = []
+    gaps: list[tuple[float, float]] = []
+    prev_t, prev_s = time.monotonic(), steal()
+    end = prev_t + duration
+    while not stop[0] and prev_t < end:
+        time.sleep(WATCH_INTERVAL_S)
+        t, st = time.monotonic(), steal()
+        if st != prev_s:
+            rises.append((prev_t, t, st - prev_s))
+        if t - prev_t > WATCH_GAP_S:
+            gaps.append((prev_t, t))
+        prev_t, prev_s = t, st
+    print(json.dumps({"hz": hz, "rises": rises, "gaps": gaps}), flush=True)
+    return 0
+
+
+class HostWatch:
+    """Runs :func:`watch_process` next to a case; tells which incidents the host caused."""
+
+    def __init__(self, duration: float) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, "--_watch", "--duration", str(duration)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        self.rises: list[tuple[float, float, int]] = []
+        self.gaps: list[tuple[float, float]] = []
+        self.hz = 100
+
+    def finish(self) -> None:
+        self.proc.terminate()
+        out, _ = self.proc.communicate(timeout=10)
+        if out.strip():
+            d = json.loads(out.strip().splitlines()[-1])
+            self.hz, self.rises, self.gaps = d["hz"], d["rises"], d["gaps"]
+
+    def steal_s(self) -> float:
+        return sum(r[2] for r in self.rises) / self.hz
+
+    def explains(self, start: float, end: float) -> bool:
+        """Host steal time or a stall of the watcher overlapping [start, end]."""
+        slack = 2 * WATCH_INTERVAL_S
+        spans = [(a, b) for a, b, _ in self.rises] + list(self.gaps)
+        return any(a <= end + slack and b >= start - slack for a, b in spans)
+
+
+def attribute(stats: Any, watch: HostWatch | None, period: float) -> dict[str, float]:
+    """How many late cycles and overruns coincide with host steal time or a VM stall."""
+    out = {"overruns_host": math.nan, "late_host": math.nan, "steal_s": math.nan}
+    if watch is None:
+        return out
+    over = [i for i in stats.incidents if i.kind == "overrun"]
+    late = [i for i in stats.incidents if i.kind == "late"]
+    # an overrun's slot began a period before the deadline it missed
+    out["overruns_host"] = float(sum(watch.explains(i.deadline - period, i.end) for i in over))
+    out["late_host"] = float(sum(watch.explains(i.deadline, i.end) for i in late))
+    out["steal_s"] = watch.steal_s()
+    return out
+
+
 def run_gateway(
-    config: Any, db: Any, mode: str, duration: float, bus_open: Any
+    config: Any, db: Any, mode: str, duration: float, bus_open: Any, on_loop: Any = None
 ) -> dict[str, float]:
-    """One gateway loop over ``bus_open(filters)``; returns its summary and counters."""
+    """One gateway loop over ``bus_open(filters)``; returns its summary and counters.
+
+    ``on_loop(loop)`` is called before the loop starts (the in-process sensors use it
+    to lock their phase to the loop's slot grid)."""
     from gateway.loop import Loop, LoopSettings, names_of
     from gateway.pipeline import Pipeline
 
     pipeline = Pipeline(config, db)
     bus = bus_open(pipeline.can_filters())
-    loop = Loop(pipeline, bus, LoopSettings(config.rate_hz, mode), names=names_of(config))
+    settings = LoopSettings.from_config(config, mode)  # freeze_gc on, as the daemon runs
+    loop = Loop(pipeline, bus, settings, names=names_of(config))
+    if on_loop is not None:
+        on_loop(loop)
     warmup = 0.5  # imports, first numpy calls, caches: not what a cycle costs
-    stats = loop.run(duration + warmup)
-    bus.shutdown()
+    watch = HostWatch(duration + warmup + 5.0) if Path("/proc/stat").is_file() else None
+    try:
+        stats = loop.run(duration + warmup)
+    finally:
+        bus.shutdown()
+        if watch is not None:
+            watch.finish()
     n = round(warmup * config.rate_hz)
     for name in ("lateness_s", "latency_s", "cpu_s"):
         values = list(getattr(stats, name))[n:]
@@ -148,6 +264,7 @@ def run_gateway(
         getattr(stats, name).extend(values)
     out: dict[str, float] = dict(stats.summary())
     out.update({k: float(v) for k, v in stats.counters().items()})
+    out.update(attribute(stats, watch, settings.period_s))
     out["send_dropped"] = float(bus.stats.send_dropped)
     out["rejected"] = float(pipeline.stats.rejected)
     return out
@@ -157,25 +274,31 @@ def run_gateway(
 
 
 def inproc(nvars: int, mode: str, duration: float) -> Result:
-    import can
-
     from gateway.bus import GatewayBus
 
     config, db = load(nvars)
     channel = f"bench-{uuid.uuid4().hex[:8]}"
     sensor_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     sender = SensorSender(config, db, sensor_bus)
-    thread = threading.Thread(target=sender.run, args=(duration + 1.0,), daemon=True)
-    thread.start()
+
+    def start_sensors(loop: Any) -> None:
+        """Sensors at a fixed phase of the loop's slots (one process shares one GIL:
+        a burst of sends at an arbitrary phase could sit on the loop's deadline)."""
+
+        def run() -> None:
+            loop.running.wait(10.0)
+            sender.run(duration + 1.0, start=loop.started_at)
+
+        threading.Thread(target=run, daemon=True).start()
 
     def bus_open(filters: list[dict[str, Any]]) -> GatewayBus:
         return GatewayBus.open("virtual", channel, can_filters=filters)
 
     try:
-        stats = run_gateway(config, db, mode, duration, bus_open)
+        stats = run_gateway(config, db, mode, duration, bus_open, on_loop=start_sensors)
     finally:
         sender.stop.set()
-        thread.join(2.0)
+        time.sleep(0.05)  # the sender's last sleep ends; its bus may then close
         sensor_bus.shutdown()
     return Result("virtual", mode, nvars, stats)
 
@@ -295,6 +418,8 @@ def run_multicast(args: argparse.Namespace) -> list[Result]:
     ]
     if args.rt:
         cmd += ["--rt", str(args.rt)]
+    if args.cpu_latency is not None:
+        cmd += ["--cpu-latency", str(args.cpu_latency)]
     out = subprocess.run(cmd, capture_output=True, text=True)
     results = []
     for line in out.stdout.splitlines():
@@ -334,9 +459,17 @@ def main(argv: list[str] | None = None) -> int:
         metavar="PRIO",
         help="SCHED_FIFO priority and mlockall for the run (needs privileges)",
     )
+    p.add_argument(
+        "--cpu-latency",
+        type=int,
+        default=None,
+        metavar="US",
+        help="hold /dev/cpu_dma_latency at US microseconds (0: CPUs never halt; needs root)",
+    )
     p.add_argument("--json", action="store_true", help="also print the results as JSON")
     p.add_argument("--_netns", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--_sensors", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--_watch", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--variables-one", type=int, default=1, help=argparse.SUPPRESS)
     p.add_argument("--port", type=int, default=43114, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -348,10 +481,16 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args._sensors:
         return sensors_process(args)
-    if args.rt:
+    if args._watch:
+        return watch_process(args.duration)
+    if args.rt or args.cpu_latency is not None:
         from gateway import rt
 
-        rt.apply(priority=args.rt, lock=True)
+        applied = rt.apply(
+            priority=args.rt or None, lock=bool(args.rt), cpu_latency_us=args.cpu_latency
+        )
+        if applied.warnings:
+            return 2
     if args._netns:
         return in_namespace(args)
 
@@ -374,13 +513,15 @@ def main(argv: list[str] | None = None) -> int:
         )
         results.extend(run_multicast(args))
 
-    print(
-        f"\n100 Hz, {args.duration:g} s per case" + (f", SCHED_FIFO {args.rt}" if args.rt else "")
-    )
+    setup = f", SCHED_FIFO {args.rt} and mlockall" if args.rt else ""
+    if args.cpu_latency is not None:
+        setup += f", cpu_dma_latency {args.cpu_latency} us"
+    print(f"\n100 Hz, {args.duration:g} s per case{setup}")
     print(HEADER)
     print("-" * len(HEADER))
     for r in results:
         print(r.row())
+    print(LEGEND)
     print()
     for r in results:
         s = r.stats
@@ -390,7 +531,9 @@ def main(argv: list[str] | None = None) -> int:
         if r.case == "virtual" and r.mode == "frame" and s["latency_p99"] > TARGET_LATENCY_P99:
             misses.append(f"latency p99 {s['latency_p99'] * 1e3:.3f} ms > 0.25 ms")
         if s["overruns"]:
-            misses.append(f"{int(s['overruns'])} overruns")
+            host = s.get("overruns_host", math.nan)
+            why = "" if host != host else f" ({int(host)} during host steal or a VM stall)"
+            misses.append(f"{int(s['overruns'])} overruns{why}")
         verdict = "meets the targets" if not misses else "MISSES: " + "; ".join(misses)
         print(f"{r.case:<10} {r.nvars:>3} {r.mode:<6} {verdict}")
     if args.json:

@@ -18,8 +18,12 @@ realtime:
   priority: null            # 1..99 for SCHED_FIFO (needs CAP_SYS_NICE)
   lock_memory: false
   cpus: null                # e.g. [2]
+  cpu_dma_latency_us: null  # 0: CPUs never halt between cycles (lowest latency; needs root)
+  freeze_gc: true           # no full garbage collections in the loop (docs/config.md)
 record: bench.db            # maintenance record (SQLite, WAL)
 status: QV_Status
+status_every: 1             # the status frame every N cycles (0: never)
+late_threshold_s: null      # default: a tenth of the period
 reset:
   message: QV_Reset
   signal: QV_ResetAll

@@ -92,16 +92,26 @@ def constant_fill(message: Message, skip: set[str]) -> dict[str, int | float]:
 
 
 def make_frame(message: Message, data: bytes) -> can.Message:
-    """A python-can frame for a DBC message (id type and FD flag from the DBC)."""
+    """A python-can frame for a DBC message (id type and FD flag from the DBC).
+
+    Frames we build carry their payload as immutable ``bytes``, not python-can's
+    default ``bytearray``: the payload never changes after encoding, and
+    python-can's ``virtual`` bus deep-copies every frame once per receiver, where
+    ``deepcopy(bytearray)`` costs about 3 µs and ``deepcopy(bytes)`` nothing
+    (measured: 5.9 -> 2.9 µs per send). Every interface reads the payload as a
+    bytes-like object (socketcan ``bytes(msg.data)``, udp_multicast msgpack).
+    """
     fd = message.is_fd or len(data) > 8
-    return can.Message(
+    frame = can.Message(
         arbitration_id=message.frame_id,
         is_extended_id=message.is_extended_frame,
-        data=data,
+        dlc=len(data),
         is_fd=fd,
         bitrate_switch=fd,
         check=False,
     )
+    frame.data = bytes(data)
+    return frame
 
 
 def decode(message: Message, data: bytes | bytearray) -> dict[str, float]:
@@ -359,7 +369,7 @@ class _VectorPacker:
             return None
         return vp
 
-    def payloads(self, m: np.ndarray) -> bytearray:
+    def payloads(self, m: np.ndarray) -> bytes:
         """8 bytes per message (its payload first) from the int64 (columns x variables)
         output matrix of :class:`OutputEncoder`."""
         g = self._gather
@@ -369,7 +379,7 @@ class _VectorPacker:
         np.left_shift(u, self._shift, out=u)
         w = np.bitwise_or.reduce(u, axis=1)
         w |= self._const
-        return bytearray(w.astype("<u8", copy=False))
+        return w.astype("<u8", copy=False).tobytes()
 
     def frames(self, m: np.ndarray) -> list[can.Message]:
         buf = self.payloads(m)
@@ -378,20 +388,22 @@ class _VectorPacker:
             msg = can.Message
             a = 0
             for fid, ext, n, fd in self._frames:
-                out.append(msg(0.0, fid, ext, False, False, None, n, buf[a : a + n], fd, True, fd))
+                frame = msg(0.0, fid, ext, False, False, None, n, None, fd, True, fd)
+                frame.data = buf[a : a + n]  # bytes, see make_frame
+                out.append(frame)
                 a += 8
         else:
             for v, (fid, ext, n, fd) in enumerate(self._frames):
-                out.append(
-                    can.Message(
-                        arbitration_id=fid,
-                        is_extended_id=ext,
-                        data=buf[8 * v : 8 * v + n],
-                        is_fd=fd,
-                        bitrate_switch=fd,
-                        check=False,
-                    )
+                frame = can.Message(
+                    arbitration_id=fid,
+                    is_extended_id=ext,
+                    dlc=n,
+                    is_fd=fd,
+                    bitrate_switch=fd,
+                    check=False,
                 )
+                frame.data = buf[8 * v : 8 * v + n]
+                out.append(frame)
         return out
 
 

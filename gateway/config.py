@@ -102,6 +102,8 @@ class RealtimeConfig:
     priority: int | None = None
     lock_memory: bool = False
     cpus: tuple[int, ...] | None = None
+    cpu_dma_latency_us: int | None = None  # PM QoS request held while running
+    freeze_gc: bool = True  # gc.freeze() after start-up and reloads (gateway.loop)
 
 
 @dataclass(frozen=True)
@@ -176,6 +178,8 @@ class GatewayConfig:
     realtime: RealtimeConfig
     record: Path | None
     status: StatusConfig | None
+    status_every: int  # the status frame every N cycles, 0: never
+    late_threshold_s: float | None  # a late cycle wakes later than this; None: period / 10
     reset: tuple[SignalRef, ...]
     variables: tuple[VariableConfig, ...]
 
@@ -227,6 +231,10 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
     realtime = _realtime(top)
     record = _path(top, "record", base, optional=True)
     status = _status(top)
+    status_every = top.integer("status_every", 1, ge=0, le=1_000_000)
+    late = None
+    if top.raw("late_threshold_s", None) is not None:
+        late = top.number("late_threshold_s", gt=0, lt=1.0 / rate)
     reset = _reset_sources(top, "reset", ())
     top.raw("reset", None)
 
@@ -254,6 +262,8 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
         realtime=realtime,
         record=record,
         status=status,
+        status_every=status_every,
+        late_threshold_s=late,
         reset=reset,
         variables=tuple(variables),
     )
@@ -308,8 +318,12 @@ def _realtime(top: Section) -> RealtimeConfig:
         if len(set(items)) != len(items):
             raise s.fail("cpus", "lists a CPU twice", items)
         cpus = tuple(items)
+    latency = None
+    if s.raw("cpu_dma_latency_us", None) is not None:
+        latency = s.integer("cpu_dma_latency_us", ge=0, le=2_000_000_000)
+    freeze_gc = s.boolean("freeze_gc", True)
     s.done()
-    return RealtimeConfig(priority, lock, cpus)
+    return RealtimeConfig(priority, lock, cpus, latency, freeze_gc)
 
 
 def _reset_ref(s: Section) -> SignalRef:

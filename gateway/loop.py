@@ -31,6 +31,17 @@ missed are skipped (counted in ``missed_deadlines``), never caught up in a
 burst, never silently absorbed. The late threshold defaults to a tenth of the
 period (1 ms at 100 Hz); the config has no key for it yet.
 
+Garbage collection: with ``freeze_gc`` (the config's ``realtime.freeze_gc``,
+on by default) the loop runs one full collection before its first slot and
+then ``gc.freeze()``: every object alive at start-up (cantools databases,
+numpy, the pipeline) moves to the permanent generation, which the collector
+never scans again. Measured with 16 variables: a full collection costs about
+10 ms before and nothing after; without the freeze one landed in a slot every
+minute or so and made it late (15 ms, an overrun). The same freeze follows a
+reload's swap; a replaced config leaves no cyclic garbage (measured: 0
+objects), so nothing frozen is lost. Young objects (frames, events) are
+collected as usual. The loop unfreezes when it ends.
+
 Control from outside is by flags only, so that signal handlers and tests use
 the same path: :meth:`Loop.request_stop` (SIGTERM, SIGINT: stop after the
 current slot) and :meth:`Loop.request_reload` (SIGHUP: the new config is read
@@ -42,6 +53,7 @@ keeps running).
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import math
 import os
@@ -100,6 +112,7 @@ class LoopSettings:
     status_divisor: int = 1  # status/heartbeat frame every N steps; 0: never
     late_threshold_s: float | None = None  # default: a tenth of the period
     status_interval_s: float = 1.0  # STATUS= to systemd and the debug log
+    freeze_gc: bool = False  # gc.freeze() at start and after a reload (see Loop.run)
 
     def __post_init__(self) -> None:
         if not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
@@ -108,6 +121,9 @@ class LoopSettings:
             raise ValueError(f"mode must be one of {', '.join(MODES)} (got {self.mode!r})")
         if self.status_divisor < 0:
             raise ValueError(f"status_divisor must be >= 0 (got {self.status_divisor!r})")
+        late = self.late_threshold_s
+        if late is not None and not (0 < late < self.period_s):
+            raise ValueError(f"late_threshold_s must be in (0, period) (got {late!r})")
 
     @property
     def period_s(self) -> float:
@@ -120,7 +136,13 @@ class LoopSettings:
     @classmethod
     def from_config(cls, config: Any, mode: str | None = None) -> LoopSettings:
         """From a :class:`gateway.config.GatewayConfig` (``mode`` overrides its mode)."""
-        return cls(rate_hz=float(config.rate_hz), mode=mode or str(config.mode))
+        return cls(
+            rate_hz=float(config.rate_hz),
+            mode=mode or str(config.mode),
+            status_divisor=int(config.status_every),
+            late_threshold_s=config.late_threshold_s,
+            freeze_gc=bool(config.realtime.freeze_gc),
+        )
 
 
 @dataclass
@@ -139,6 +161,25 @@ def _percentile(values: Sequence[float], q: float) -> float:
     ordered = sorted(values)
     k = min(len(ordered) - 1, max(0, math.ceil(q / 100.0 * len(ordered)) - 1))
     return ordered[k]
+
+
+#: how many late cycles and overruns :attr:`LoopStats.incidents` keeps (the newest)
+INCIDENT_WINDOW = 1024
+
+
+@dataclass(frozen=True)
+class Incident:
+    """A late cycle (woke at ``end``, after ``deadline``) or an overrun (work ended at
+    ``end``, past the next ``deadline``), on the loop's clock: to line them up with
+    other records of the machine (bench/gateway.py matches them with host steal time)."""
+
+    kind: str  # "late" or "overrun"
+    deadline: float
+    end: float
+
+    @property
+    def excess_s(self) -> float:
+        return self.end - self.deadline
 
 
 @dataclass
@@ -163,6 +204,7 @@ class LoopStats:
     lateness_s: deque[float] = field(default_factory=lambda: deque(maxlen=SAMPLE_WINDOW))
     latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=SAMPLE_WINDOW))
     cpu_s: deque[float] = field(default_factory=lambda: deque(maxlen=SAMPLE_WINDOW))
+    incidents: deque[Incident] = field(default_factory=lambda: deque(maxlen=INCIDENT_WINDOW))
 
     def counters(self) -> dict[str, int]:
         return {
@@ -242,8 +284,11 @@ class Loop:
         self._reload_error: str | None = None
         self._switch_interval = sys.getswitchinterval()
         self.running = threading.Event()  # set once the first slot has begun
+        #: the slot grid's origin on the loop's clock: slot k ends at started_at + k * period
+        self.started_at: float | None = None
         self._was_connected = True
         self._latency_mark = -math.inf  # the input frame the last latency sample ran from
+        self._frozen = False  # this loop called gc.freeze()
 
     # -- control (signal handlers and tests) ----------------------------------------
     def request_stop(self) -> None:
@@ -270,8 +315,10 @@ class Loop:
         from gateway.rt import set_timer_slack
 
         set_timer_slack()
+        self._freeze_gc(collect=True)
         period = self.settings.period_s
         start = self.clock()
+        self.started_at = start
         end = math.inf if duration is None else start + duration
         deadline = start + period
         fed = [-math.inf]  # arrival time of the newest frame fed
@@ -307,6 +354,7 @@ class Loop:
                 self.stats.max_lateness_s = max(self.stats.max_lateness_s, lateness)
                 if lateness > self.settings.late_s:
                     self.stats.late_cycles += 1
+                    self.stats.incidents.append(Incident("late", deadline, wake))
                 if not stepped:
                     self._step(wake, fed[0], deadline + period)
                     if frame_mode:
@@ -329,6 +377,7 @@ class Loop:
                     missed = math.floor((done - deadline) / period) + 1
                     self.stats.overruns += 1
                     self.stats.missed_deadlines += missed
+                    self.stats.incidents.append(Incident("overrun", deadline, done))
                     log.debug(
                         "overrun in slot %d: work ended %.3f ms past the deadline, %d skipped",
                         self.stats.slots,
@@ -338,8 +387,19 @@ class Loop:
                     deadline += missed * period
         finally:
             self.running.clear()
+            if self._frozen:
+                gc.unfreeze()
+                self._frozen = False
             self._log_record("stop", self.status_text())
         return self.stats
+
+    def _freeze_gc(self, collect: bool) -> None:
+        """``gc.freeze()`` if the settings ask for it (see the module docstring)."""
+        if self.settings.freeze_gc:
+            if collect:
+                gc.collect()
+            gc.freeze()
+            self._frozen = True
 
     def _step(self, now: float, last_in: float, budget_end: float) -> None:
         """One voter step, the sends, the events: the work of one slot."""
@@ -425,6 +485,7 @@ class Loop:
         if take_over is not None:  # samples, pending resets, fault history of kept variables
             take_over(self.pipeline)
         self.pipeline, self.settings, self.names = new.pipeline, new.settings, list(new.names)
+        self._freeze_gc(collect=False)  # the new pipeline joins the permanent generation
         self.bus.set_filters(self.pipeline.can_filters())
         self.stats.reloads += 1
         fresh = [n for n in self.names if n not in kept]

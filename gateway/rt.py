@@ -1,4 +1,5 @@
-"""Optional real-time settings of the gateway process: SCHED_FIFO, mlockall, affinity.
+"""Optional real-time settings of the gateway process: SCHED_FIFO, mlockall, affinity,
+a CPU wake-up latency limit (PM QoS).
 
 Each is asked for in the config and each may be refused by the system (no
 CAP_SYS_NICE / RLIMIT_RTPRIO, no CAP_IPC_LOCK / RLIMIT_MEMLOCK, a CPU outside
@@ -14,6 +15,7 @@ import ctypes
 import ctypes.util
 import logging
 import os
+import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -24,6 +26,12 @@ MCL_CURRENT = 1
 MCL_FUTURE = 2
 #: <linux/prctl.h>
 PR_SET_TIMERSLACK = 29
+#: the PM QoS device: while a process holds it open with a value written, no CPU
+#: enters an idle state whose exit latency exceeds that many microseconds
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+
+#: the open PM QoS request; closing the file (or exiting) withdraws it
+_dma_latency_fd: int | None = None
 
 
 @dataclass
@@ -90,6 +98,46 @@ def set_timer_slack(ns: int = 1) -> bool:
         return False
 
 
+def limit_cpu_latency(us: int, result: RtResult, path: str = CPU_DMA_LATENCY) -> None:
+    """Hold a PM QoS request: CPUs idle in states that wake within ``us`` microseconds.
+
+    Why: a CPU that halts between cycles pays on every wake-up. Measured on this
+    project's KVM guest (haltpoll cpuidle): one voter step after a 10 ms sleep
+    takes 216 µs p50 with the CPU halting and 104 µs held at 0, against 73 µs
+    back to back. This is what cyclictest does by default; the price is a CPU
+    that polls instead of sleeping while idle. The request lasts while the file is
+    open, i.e. until the process exits.
+    """
+    global _dma_latency_fd
+    try:
+        fd = os.open(path, os.O_WRONLY)
+    except OSError as exc:
+        _warn(
+            result,
+            f"cpu_dma_latency_us: cannot open {path} ({exc.strerror}); CPUs may enter "
+            "deep idle states between cycles (needs root or write access to the device)",
+        )
+        return
+    try:
+        os.write(fd, struct.pack("i", us))
+    except OSError as exc:
+        os.close(fd)
+        _warn(result, f"cpu_dma_latency_us: {path} refused {us} ({exc.strerror}); ignored")
+        return
+    if _dma_latency_fd is not None:
+        os.close(_dma_latency_fd)  # the newer request replaces the older one
+    _dma_latency_fd = fd
+    result.applied.append(f"cpu_dma_latency {us} us")
+
+
+def release_cpu_latency() -> None:
+    """Withdraw the PM QoS request of :func:`limit_cpu_latency` (tests, a bench case)."""
+    global _dma_latency_fd
+    if _dma_latency_fd is not None:
+        os.close(_dma_latency_fd)
+        _dma_latency_fd = None
+
+
 def set_affinity(cpus: Iterable[int], result: RtResult) -> None:
     """Pin the process to ``cpus``."""
     wanted = sorted(set(cpus))
@@ -109,11 +157,14 @@ def apply(
     priority: int | None = None,
     lock: bool = False,
     cpus: Iterable[int] | None = None,
+    cpu_latency_us: int | None = None,
 ) -> RtResult:
     """Apply each requested setting; refused ones become warnings, never errors."""
     result = RtResult()
     if cpus is not None:
         set_affinity(cpus, result)
+    if cpu_latency_us is not None:
+        limit_cpu_latency(cpu_latency_us, result)
     if lock:
         lock_memory(result)
     if priority is not None:

@@ -68,6 +68,8 @@ def test_defaults_when_keys_left_out(tmp_path: Path) -> None:
     cfg = load(tmp_path, data)
     assert (cfg.bus.interface, cfg.bus.channel) == ("socketcan", "vcan0")
     assert cfg.status is None and cfg.reset == () and cfg.record is None
+    assert cfg.status_every == 1 and cfg.late_threshold_s is None
+    assert cfg.realtime.cpu_dma_latency_us is None and cfg.realtime.freeze_gc is True
     assert cfg.variables[0].sensors[0].timeout_s == pytest.approx(0.03)
     assert cfg.variables[1].output.message == "PITCH_RATE_Vote"
 
@@ -110,6 +112,19 @@ def test_inline_params(tmp_path: Path) -> None:
         (lambda d: d["realtime"].update(priority=100), r"realtime\.priority: must be at most 99"),
         (lambda d: d["realtime"].update(cpus=[1, 1]), r"realtime\.cpus: lists a CPU twice"),
         (lambda d: d["realtime"].update(cpus=["a"]), r"realtime\.cpus: must be a list"),
+        (
+            lambda d: d["realtime"].update(cpu_dma_latency_us=-1),
+            r"realtime\.cpu_dma_latency_us: must be at least 0",
+        ),
+        (
+            lambda d: d["realtime"].update(cpu_dma_latency_us="0"),
+            r"realtime\.cpu_dma_latency_us: must be a whole number",
+        ),
+        (lambda d: d["realtime"].update(freeze_gc="yes"), r"realtime\.freeze_gc: must be true"),
+        (lambda d: d.update(status_every=-1), r"status_every: must be at least 0"),
+        (lambda d: d.update(status_every=1.5), r"status_every: must be a whole number"),
+        (lambda d: d.update(late_threshold_s=0), r"late_threshold_s: must be greater than 0"),
+        (lambda d: d.update(late_threshold_s=0.01), r"late_threshold_s: must be less than 0\.01"),
         (lambda d: d.update(status={"message": "QV Status"}), r"status\.message: must be a name"),
         (lambda d: d.update(reset={"message": "QV_Reset"}), r"reset\.signal: missing key"),
         (lambda d: d["variables"][1].pop("name"), r"variables\[1\]\.name: missing key"),
@@ -221,3 +236,17 @@ def test_not_a_mapping_and_bad_yaml(tmp_path: Path) -> None:
 def test_with_bus_override() -> None:
     cfg = load_config(BENCH_YAML).with_bus(interface="virtual", channel="x")
     assert cfg.bus.kwargs()["interface"] == "virtual" and cfg.bus.channel == "x"
+
+
+def test_loop_keys_reach_the_loop_settings(tmp_path: Path) -> None:
+    from gateway.loop import LoopSettings
+
+    data = bench_dict()
+    data.update(status_every=10, late_threshold_s=0.002, mode="frame")
+    data["realtime"].update(cpu_dma_latency_us=0, freeze_gc=False)
+    cfg = load(tmp_path, data)
+    assert cfg.realtime.cpu_dma_latency_us == 0
+    settings = LoopSettings.from_config(cfg)
+    assert (settings.status_divisor, settings.late_s, settings.mode) == (10, 0.002, "frame")
+    assert settings.freeze_gc is False
+    assert LoopSettings.from_config(load_config(BENCH_YAML)).late_s == pytest.approx(0.001)

@@ -113,8 +113,30 @@ def test_deadlines_are_absolute_and_overruns_are_counted() -> None:
     elapsed = time.monotonic() - t0
     rig.bus.shutdown()
     assert stats.overruns >= 2 and stats.missed_deadlines >= 4  # 3 + 1 at least
+    overruns = [i for i in stats.incidents if i.kind == "overrun"]
+    assert len(overruns) == stats.overruns
+    assert max(i.excess_s for i in overruns) >= 0.035 - 0.01 - 0.005  # slot 20's stall
     assert stats.slots + stats.missed_deadlines in range(99, 102)  # no drift, no burst
     assert elapsed == pytest.approx(1.0, abs=0.2)
+
+
+def test_gc_frozen_while_running_and_status_every_n_cycles() -> None:
+    """freeze_gc (on in every config by default) holds while the loop runs, and only then;
+    ``status_every`` spaces the status frames."""
+    import dataclasses
+    import gc
+
+    config = dataclasses.replace(demo_config(), status_every=5)
+    rig = make_rig("timer", config)
+    assert rig.loop.settings.freeze_gc and rig.loop.settings.status_divisor == 5
+    frozen: list[int] = []
+    rig.loop.after_slot = lambda loop: frozen.append(gc.get_freeze_count())
+    assert gc.get_freeze_count() == 0
+    stats = rig.loop.run(0.3)
+    rig.bus.shutdown()
+    assert frozen and min(frozen) > 1000  # cantools, numpy, the pipeline: permanent
+    assert gc.get_freeze_count() == 0
+    assert stats.status_frames == stats.steps // 5 > 0
 
 
 def reference_outputs(rig, scenario) -> list[dict]:  # type: ignore[no-untyped-def]

@@ -55,3 +55,26 @@ def test_fifo_refused_without_privilege_is_a_warning() -> None:
     first, warning = out.stdout.splitlines()[:2]
     assert first == "[] 1"
     assert "SCHED_FIFO 10 not permitted" in warning and "\n" not in warning
+
+
+def test_cpu_latency_request_is_held_until_released(tmp_path) -> None:
+    """A stand-in device file: the value is written as a native int32 and the file held."""
+    dev = tmp_path / "cpu_dma_latency"
+    dev.write_bytes(b"")
+    result = rt.RtResult()
+    try:
+        rt.limit_cpu_latency(7, result, path=str(dev))
+        assert result.applied == ["cpu_dma_latency 7 us"] and result.warnings == []
+        assert dev.read_bytes() == (7).to_bytes(4, sys.byteorder, signed=True)
+        assert rt._dma_latency_fd is not None
+    finally:
+        rt.release_cpu_latency()
+    assert rt._dma_latency_fd is None
+
+
+def test_cpu_latency_without_the_device_is_a_warning(tmp_path) -> None:
+    result = rt.RtResult()
+    rt.limit_cpu_latency(0, result, path=str(tmp_path / "missing"))
+    assert result.applied == [] and len(result.warnings) == 1
+    assert result.warnings[0].startswith("cpu_dma_latency_us: cannot open")
+    assert "\n" not in result.warnings[0]

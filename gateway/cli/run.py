@@ -139,7 +139,12 @@ def run(args: argparse.Namespace) -> int:
         from gateway.record import Record
 
         record = Record(path)
-    rt.apply(config.realtime.priority, config.realtime.lock_memory, config.realtime.cpus)
+    rt.apply(
+        config.realtime.priority,
+        config.realtime.lock_memory,
+        config.realtime.cpus,
+        config.realtime.cpu_dma_latency_us,
+    )
     try:
         bus = GatewayBus.open(
             config.bus.interface,
