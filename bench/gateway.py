@@ -3,6 +3,7 @@
     python bench/gateway.py                    # 60 s per case, all cases
     python bench/gateway.py --duration 10      # quick
     python bench/gateway.py --only inproc      # (a) only; --only multicast: (b) only
+    python bench/gateway.py --rt 50 --cpu-latency 0 --floor   # as docs/benchmarks.md
 
 Cases: 100 Hz, 1 and 16 voted variables, timer and frame-triggered mode, over
 
@@ -12,6 +13,13 @@ Cases: 100 Hz, 1 and 16 voted variables, timer and frame-triggered mode, over
     (it re-executes itself under ``unshare -n``, brings up ``lo`` with multicast
     and routes 224.0.0.0/4 to it). It refuses to run (b) outside a fresh
     namespace: multicast in the default namespace would leave the machine.
+
+With ``--floor``, (a) also runs in frame mode with the voter's output cached
+(:class:`CachedBank`): the latency of everything but the voter step.
+
+Each case runs next to a watcher process (:class:`HostWatch`) that samples the
+VM's steal time and its own stalls; every late cycle and overrun is matched
+against them, so the table says how many of them the host caused.
 
 Lateness: wake-up at the deadline minus the deadline. Latency: arrival of the
 last sensor frame voted -> the output frame sent (the gateway's own time; both
@@ -149,14 +157,14 @@ LEGEND = (
 
 # ------------------------------------------------------------------ host stalls
 
-WATCH_INTERVAL_S = 0.001
+WATCH_INTERVAL_S = 0.002
 WATCH_GAP_S = 0.003
 
 
 def watch_process(duration: float) -> int:
     """The child that watches the host: prints one JSON line of what it saw.
 
-    Every millisecond it reads the guest's steal time (``/proc/stat``, the time the
+    Every 2 ms it reads the guest's steal time (``/proc/stat``, the time the
     hypervisor ran something else while a vCPU of this VM wanted to run) and
     notes each rise, as (previous sample, this sample, ticks), and each gap of more
     than 3 ms in its own sampling, as (before, after): an interval in which this
@@ -169,9 +177,10 @@ def watch_process(duration: float) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__(0, True))
     hz = os.sysconf("SC_CLK_TCK")
 
+    fd = os.open("/proc/stat", os.O_RDONLY)  # pread on a kept descriptor: about 2 µs
+
     def steal() -> int:
-        with open("/proc/stat", "rb") as f:
-            return int(f.readline().split()[8])
+        return int(os.pread(fd, 256, 0).split(b"\n", 1)[0].split()[8])
 
     rises: list[tuple[float, float, int]] = []
     gaps: list[tuple[float, float]] = []
@@ -233,8 +242,37 @@ def attribute(stats: Any, watch: HostWatch | None, period: float) -> dict[str, f
     return out
 
 
+class CachedBank:
+    """The voter bank with its cost taken out, for the *floor* case.
+
+    It steps the real bank for the first ``real_steps`` cycles (so the outputs are
+    what the voter says of steady sensors), then returns the last output again:
+    everything around the voter (receive, decode, timeouts, encode, events, sends)
+    still runs, so the latency measured is the gateway's own floor on this machine.
+    """
+
+    def __init__(self, bank: Any, real_steps: int = 100) -> None:
+        self.bank, self.lanes, self.left, self.out = bank, bank.lanes, real_steps, None
+
+    @property
+    def state(self) -> Any:
+        return self.bank.state
+
+    def step(self, values: Any, validities: Any, reset: Any) -> Any:
+        if self.left > 0 or self.out is None:
+            self.left -= 1
+            self.out = self.bank.step(values, validities, reset)
+        return self.out
+
+
 def run_gateway(
-    config: Any, db: Any, mode: str, duration: float, bus_open: Any, on_loop: Any = None
+    config: Any,
+    db: Any,
+    mode: str,
+    duration: float,
+    bus_open: Any,
+    on_loop: Any = None,
+    floor: bool = False,
 ) -> dict[str, float]:
     """One gateway loop over ``bus_open(filters)``; returns its summary and counters.
 
@@ -244,6 +282,8 @@ def run_gateway(
     from gateway.pipeline import Pipeline
 
     pipeline = Pipeline(config, db)
+    if floor:
+        pipeline = Pipeline(config, db, bank=CachedBank(pipeline.bank))
     bus = bus_open(pipeline.can_filters())
     settings = LoopSettings.from_config(config, mode)  # freeze_gc on, as the daemon runs
     loop = Loop(pipeline, bus, settings, names=names_of(config))
@@ -273,7 +313,7 @@ def run_gateway(
 # ------------------------------------------------------------------ (a) one process
 
 
-def inproc(nvars: int, mode: str, duration: float) -> Result:
+def inproc(nvars: int, mode: str, duration: float, floor: bool = False) -> Result:
     from gateway.bus import GatewayBus
 
     config, db = load(nvars)
@@ -295,12 +335,14 @@ def inproc(nvars: int, mode: str, duration: float) -> Result:
         return GatewayBus.open("virtual", channel, can_filters=filters)
 
     try:
-        stats = run_gateway(config, db, mode, duration, bus_open, on_loop=start_sensors)
+        stats = run_gateway(
+            config, db, mode, duration, bus_open, on_loop=start_sensors, floor=floor
+        )
     finally:
         sender.stop.set()
         time.sleep(0.05)  # the sender's last sleep ends; its bus may then close
         sensor_bus.shutdown()
-    return Result("virtual", mode, nvars, stats)
+    return Result("floor" if floor else "virtual", mode, nvars, stats)
 
 
 # ------------------------------------------------------------------ (b) two processes
@@ -466,6 +508,12 @@ def main(argv: list[str] | None = None) -> int:
         metavar="US",
         help="hold /dev/cpu_dma_latency at US microseconds (0: CPUs never halt; needs root)",
     )
+    p.add_argument(
+        "--floor",
+        action="store_true",
+        help="also run (a) in frame mode with the voter's output cached: the gateway's own "
+        "latency floor (everything but the voter step)",
+    )
     p.add_argument("--json", action="store_true", help="also print the results as JSON")
     p.add_argument("--_netns", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--_sensors", action="store_true", help=argparse.SUPPRESS)
@@ -504,6 +552,15 @@ def main(argv: list[str] | None = None) -> int:
                     flush=True,
                 )
                 results.append(inproc(nvars, mode, args.duration))
+        if args.floor:
+            for nvars in args.variables:
+                print(
+                    f"(a) floor: virtual, {nvars} variables, frame mode, the voter's cost "
+                    f"taken out, {args.duration:g} s ...",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                results.append(inproc(nvars, "frame", args.duration, floor=True))
     if args.only in (None, "multicast"):
         print(
             f"(b) udp_multicast across processes in a new network namespace, "
@@ -528,6 +585,12 @@ def main(argv: list[str] | None = None) -> int:
         misses = []
         if s["lateness_p99"] > TARGET_LATENESS_P99:
             misses.append(f"lateness p99 {s['lateness_p99'] * 1e3:.3f} ms > 0.3 ms")
+        if r.case == "floor":
+            print(
+                f"{r.case:<10} {r.nvars:>3} {r.mode:<6} (no target: the voter step cached; "
+                f"latency p99 {s['latency_p99'] * 1e3:.3f} ms is the floor of everything else)"
+            )
+            continue
         if r.case == "virtual" and r.mode == "frame" and s["latency_p99"] > TARGET_LATENCY_P99:
             misses.append(f"latency p99 {s['latency_p99'] * 1e3:.3f} ms > 0.25 ms")
         if s["overruns"]:
