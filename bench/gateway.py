@@ -96,6 +96,9 @@ class SensorSender:
     def run(self, duration: float, start: float | None = None) -> None:
         period = 1.0 / self.config.rate_hz
         nxt = (start or time.monotonic()) + SENSOR_PHASE * period
+        now = time.monotonic()
+        if nxt < now:  # an origin in the past: the next slot at our phase, no burst
+            nxt += math.ceil((now - nxt) / period) * period
         end = nxt + duration
         ok = (True, True, True, True)
         while not self.stop.is_set() and nxt < end:
@@ -374,8 +377,10 @@ def sensors_process(args: argparse.Namespace) -> int:
     config, db = load(args.variables_one)
     bus = open_bus("udp_multicast", GROUP, options={"port": args.port})
     sender = SensorSender(config, db, bus)
+    # the parent writes its loop's slot origin (CLOCK_MONOTONIC is machine-wide)
+    line = sys.stdin.readline().strip()
     try:
-        sender.run(args.duration)
+        sender.run(args.duration, start=float(line) if line else None)
     finally:
         bus.shutdown()
     return 0
@@ -397,13 +402,26 @@ def multicast(nvars: int, mode: str, duration: float, port: int) -> Result:
             "--duration",
             str(duration + 1.5),
         ],
+        stdin=subprocess.PIPE,
+        text=True,
     )
 
     def bus_open(filters: list[dict[str, Any]]) -> GatewayBus:
         return GatewayBus.open("udp_multicast", GROUP, options={"port": port}, can_filters=filters)
 
+    def start_sensors(loop: Any) -> None:
+        """The child's sensors at the same phase of the slots as in (a)."""
+
+        def tell() -> None:
+            loop.running.wait(10.0)
+            assert child.stdin is not None
+            child.stdin.write(f"{loop.started_at!r}\n")
+            child.stdin.close()
+
+        threading.Thread(target=tell, daemon=True).start()
+
     try:
-        stats = run_gateway(config, db, mode, duration, bus_open)
+        stats = run_gateway(config, db, mode, duration, bus_open, on_loop=start_sensors)
     finally:
         child.terminate()
         child.wait(5.0)
