@@ -102,15 +102,19 @@ def make_frame(message: Message, data: bytes) -> can.Message:
     bytes-like object (socketcan ``bytes(msg.data)``, udp_multicast msgpack).
     """
     fd = message.is_fd or len(data) > 8
+    return _new_frame(message.frame_id, message.is_extended_frame, bytes(data), fd)
+
+
+def _new_frame(frame_id: int, extended: bool, data: bytes, fd: bool) -> can.Message:
     frame = can.Message(
-        arbitration_id=message.frame_id,
-        is_extended_id=message.is_extended_frame,
+        arbitration_id=frame_id,
+        is_extended_id=extended,
         dlc=len(data),
         is_fd=fd,
         bitrate_switch=fd,
         check=False,
     )
-    frame.data = bytes(data)
+    frame.data = data  # bytes, see make_frame
     return frame
 
 
@@ -394,16 +398,7 @@ class _VectorPacker:
                 a += 8
         else:
             for v, (fid, ext, n, fd) in enumerate(self._frames):
-                frame = can.Message(
-                    arbitration_id=fid,
-                    is_extended_id=ext,
-                    dlc=n,
-                    is_fd=fd,
-                    bitrate_switch=fd,
-                    check=False,
-                )
-                frame.data = buf[8 * v : 8 * v + n]
-                out.append(frame)
+                out.append(_new_frame(fid, ext, buf[8 * v : 8 * v + n], fd))
         return out
 
 

@@ -36,8 +36,8 @@ on by default) the loop runs one full collection before its first slot and
 then ``gc.freeze()``: every object alive at start-up (cantools databases,
 numpy, the pipeline) moves to the permanent generation, which the collector
 never scans again. Measured with 16 variables: a full collection costs about
-10 ms before and nothing after; without the freeze one landed in a slot every
-minute or so and made it late (15 ms, an overrun). The same freeze follows a
+10 ms before and nothing after; in a 60 s run without the freeze one (15 ms)
+landed in a slot and made the next wake-up 7.5 ms late. The same freeze follows a
 reload's swap; a replaced config leaves no cyclic garbage (measured: 0
 objects), so nothing frozen is lost. Young objects (frames, events) are
 collected as usual. The loop unfreezes when it ends.

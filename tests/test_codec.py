@@ -139,6 +139,32 @@ def test_every_output_frame_decodes_and_carries_the_output(path) -> None:
             assert d[f"{var.name}_Reset"] == 0
 
 
+def test_output_frames_carry_bytes_and_both_constructors_agree(monkeypatch) -> None:
+    """Payloads are immutable bytes (python-can's virtual bus deep-copies them for free);
+    the keyword fallback of the vector packer builds the same frames as the fast path."""
+    import copy
+
+    from gateway import codec
+
+    cfg = load_config(BENCH16_YAML)
+    db = load_dbc(cfg.dbc)
+    _, results = _run_random(cfg, db, 20, seed=3)
+    out, reset = results[-1].output, results[-1].reset
+    enc = OutputEncoder(cfg, db)
+    assert enc.vector is not None
+    fast = enc.encode(out, reset)
+    monkeypatch.setattr(codec, "_POSITIONAL_FRAMES", False)
+    enc.counter -= 1  # the same rolling counter value again
+    slow = enc.encode(out, reset)
+    keys = ("arbitration_id", "is_extended_id", "is_fd", "bitrate_switch", "dlc", "data")
+    for a, b in zip(fast, slow, strict=True):
+        assert type(a.data) is bytes and type(b.data) is bytes
+        assert [getattr(a, k) for k in keys] == [getattr(b, k) for k in keys]
+        assert copy.deepcopy(a.data) is a.data  # the deep copy of the payload is free
+    status = Pipeline(cfg, db).status_frame({})
+    assert status is not None and type(status.data) is bytes
+
+
 def test_output_counter_rolls(bench) -> None:
     cfg, db = bench
     p = Pipeline(cfg, db)
