@@ -29,7 +29,8 @@ deadline; a *late cycle* is one whose lateness exceeds ``late_threshold_s``; an
 *overrun* is a slot whose work ends past the next deadline: the deadlines
 missed are skipped (counted in ``missed_deadlines``), never caught up in a
 burst, never silently absorbed. The late threshold defaults to a tenth of the
-period (1 ms at 100 Hz); the config has no key for it yet.
+period (1 ms at 100 Hz); the config sets it with ``late_threshold_s``, and the
+status frame's divisor with ``status_every``.
 
 Garbage collection: with ``freeze_gc`` (the config's ``realtime.freeze_gc``,
 on by default) the loop runs one full collection before its first slot and
