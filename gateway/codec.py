@@ -243,7 +243,8 @@ def _positional_frames_work() -> bool:
     """Whether python-can's ``Message(timestamp, arbitration_id, is_extended_id,
     is_remote_frame, is_error_frame, channel, dlc, data, is_fd, is_rx, bitrate_switch)``
     positional order holds (the cheapest call; :class:`_VectorPacker` passes ``fd`` as both
-    ``is_fd`` and ``bitrate_switch``), checked once against keywords."""
+    ``is_fd`` and ``bitrate_switch``), checked once against :func:`_new_frame`, the keyword
+    construction it falls back to."""
     slots = (
         "timestamp",
         "arbitration_id",
@@ -260,16 +261,10 @@ def _positional_frames_work() -> bool:
     )
     try:
         for fid, ext, fd in ((0x123, True, True), (0x45, False, False)):
-            data = bytearray(b"\x01\x02\x03")
-            a = can.Message(0.0, fid, ext, False, False, None, 3, data, fd, True, fd)
-            b = can.Message(
-                arbitration_id=fid,
-                is_extended_id=ext,
-                data=bytearray(data),
-                is_fd=fd,
-                bitrate_switch=fd,
-                check=False,
-            )
+            data = b"\x01\x02\x03"
+            a = can.Message(0.0, fid, ext, False, False, None, 3, None, fd, True, fd)
+            a.data = data  # as _VectorPacker.frames builds it
+            b = _new_frame(fid, ext, data, fd)
             if not all(getattr(a, k) == getattr(b, k) for k in slots):
                 return False
     except Exception:
