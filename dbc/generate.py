@@ -82,6 +82,11 @@ def _sg(name, start, size, signed, scale, offset, lo, hi, unit, receivers) -> st
     )
 
 
+def _value_sg(name: str, start: int, var: Var, receivers: list[str]) -> str:
+    """A 16-bit signed signal in the variable's scale, range and unit (sensor and vote)."""
+    return _sg(name, start, 16, True, var.scale, 0, var.minimum, var.maximum, var.unit, receivers)
+
+
 def render(variables: tuple[Var, ...], db_name: str, title: str) -> str:
     nodes = ["QUADVOTE", "MAINT", "FCC"]
     for var in variables:
@@ -126,18 +131,7 @@ def render(variables: tuple[Var, ...], db_name: str, title: str) -> str:
                 f"BO_ {fid} {msg}: 4 {node}\n"
                 + "\n".join(
                     [
-                        _sg(
-                            f"{node}_Value",
-                            0,
-                            16,
-                            True,
-                            var.scale,
-                            0,
-                            var.minimum,
-                            var.maximum,
-                            var.unit,
-                            ["QUADVOTE"],
-                        ),
+                        _value_sg(f"{node}_Value", 0, var, ["QUADVOTE"]),
                         _sg(f"{node}_Valid", 16, 1, False, 1, 0, 0, 1, "", ["QUADVOTE"]),
                         _sg(f"{node}_Counter", 20, 4, False, 1, 0, 0, 15, "", ["QUADVOTE"]),
                     ]
@@ -161,21 +155,8 @@ def render(variables: tuple[Var, ...], db_name: str, title: str) -> str:
         fid = output_id(v)
         p = var.name
         sigs = [
-            _sg(
-                f"{p}_Voted", 0, 16, True, var.scale, 0, var.minimum, var.maximum, var.unit, ["FCC"]
-            ),
-            _sg(
-                f"{p}_Faded",
-                16,
-                16,
-                True,
-                var.scale,
-                0,
-                var.minimum,
-                var.maximum,
-                var.unit,
-                ["FCC"],
-            ),
+            _value_sg(f"{p}_Voted", 0, var, ["FCC"]),
+            _value_sg(f"{p}_Faded", 16, var, ["FCC"]),
             _sg(f"{p}_Quality", 32, 3, False, 1, 0, 0, 4, "", ["FCC"]),
         ]
         bits = [(f"{p}_Valid{i}", 35 + i) for i in (1, 2, 3, 4)]
