@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -9,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -46,24 +48,33 @@ class Notify:
         self.sock.close()
 
 
-def start(config: Path, notify: Notify, *extra: str) -> subprocess.Popen[str]:
+@contextlib.contextmanager
+def running(config: Path, notify: Notify, *extra: str) -> Iterator[subprocess.Popen[str]]:
+    """``quadvote run`` as a child with ``notify`` as its NOTIFY_SOCKET; killed if the test
+    leaves it running, and the socket closed."""
     env = {k: v for k, v in os.environ.items() if k not in ("JOURNAL_STREAM", "STATE_DIRECTORY")}
     env.update(NOTIFY_SOCKET=notify.path, WATCHDOG_USEC="200000")
-    return subprocess.Popen(
+    proc = subprocess.Popen(
         [*QUADVOTE, "run", "-c", str(config), *extra],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        notify.close()
 
 
 def test_run_notifies_pings_and_stops_on_sigterm(tmp_path: Path) -> None:
     record = tmp_path / "rec.sqlite"
     config = write_config(tmp_path, record=str(record))
     notify = Notify(tmp_path)
-    proc = start(config, notify)
-    try:
+    with running(config, notify) as proc:
         assert "READY=1" in notify.wait_for("READY=1")
         notify.wait_for("WATCHDOG=1")
         notify.wait_for("WATCHDOG=1")  # pinged again ~100 ms later: from the running loop
@@ -71,10 +82,6 @@ def test_run_notifies_pings_and_stops_on_sigterm(tmp_path: Path) -> None:
         proc.send_signal(signal.SIGTERM)
         assert "STOPPING=1" in notify.wait_for("STOPPING=1")
         _, err = proc.communicate(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        notify.close()
     assert proc.returncode == 0, err
     assert "stopped:" in err
     kinds = [r.kind for r in read_events(record)]
@@ -84,8 +91,7 @@ def test_run_notifies_pings_and_stops_on_sigterm(tmp_path: Path) -> None:
 def test_run_sighup_rejects_a_bad_config_and_keeps_running(tmp_path: Path) -> None:
     config = write_config(tmp_path, record=str(tmp_path / "rec.sqlite"))
     notify = Notify(tmp_path)
-    proc = start(config, notify)
-    try:
+    with running(config, notify) as proc:
         notify.wait_for("READY=1")
         good = config.read_text()
         config.write_text(good.replace("rate_hz: 100", "rate_hz: fast"))
@@ -100,10 +106,6 @@ def test_run_sighup_rejects_a_bad_config_and_keeps_running(tmp_path: Path) -> No
         notify.wait_for("READY=1")
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        notify.close()
     assert proc.returncode == 0, err
     rejected = [line for line in err.splitlines() if "reload rejected" in line]
     assert len(rejected) == 1 and "rate_hz" in rejected[0]
