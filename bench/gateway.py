@@ -285,8 +285,8 @@ def run_gateway(
     from gateway.pipeline import Pipeline
 
     pipeline = Pipeline(config, db)
-    if floor:
-        pipeline = Pipeline(config, db, bank=CachedBank(pipeline.bank))
+    if floor:  # the same lanes, the same parameters: only the step is cached
+        pipeline.bank = CachedBank(pipeline.bank)
     bus = bus_open(pipeline.can_filters())
     settings = LoopSettings.from_config(config, mode)  # freeze_gc on, as the daemon runs
     loop = Loop(pipeline, bus, settings, names=names_of(config))

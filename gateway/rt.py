@@ -131,7 +131,7 @@ def limit_cpu_latency(us: int, result: RtResult, path: str = CPU_DMA_LATENCY) ->
 
 
 def release_cpu_latency() -> None:
-    """Withdraw the PM QoS request of :func:`limit_cpu_latency` (tests, a bench case)."""
+    """Withdraw the PM QoS request of :func:`limit_cpu_latency` (before the process exits)."""
     global _dma_latency_fd
     if _dma_latency_fd is not None:
         os.close(_dma_latency_fd)
