@@ -21,12 +21,12 @@ from gateway.sweep.capture import Inputs, capture
 from gateway.sweep.engine import SweepSpec, Unit, run_unit
 from gateway.sweep.grid import apply
 from gateway.sweep.score import (
-    CHUNK,
     DECLARED,
     DETECTED_BY,
     INDICATIONS,
     SIGNAL_KINDS,
     Scoring,
+    chunk_for,
     step_lanes,
 )
 from gateway.sweep.truth import Fault, Truth, find_truth, load_truth
@@ -287,7 +287,8 @@ def test_the_chunked_measurements_equal_the_definitions_step_by_step(gw, logs):
     params = [grid.params(base, i) for i in range(9)] + [base]
     for name in ("bias", "split"):
         inputs = capture(gw, logs[name], "AOA")
-        assert inputs.steps % CHUNK and inputs.steps > 2 * CHUNK
+        chunk = chunk_for(len(params))
+        assert inputs.steps % chunk and inputs.steps > 2 * chunk
         truth = load_truth(*find_truth(logs[name]), "AOA", 100.0)
         scoring = Scoring(window_s=0.5, disturbances=())
         m = step_lanes(inputs, params, truth, scoring)

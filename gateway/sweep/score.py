@@ -70,8 +70,14 @@ DETECTED_BY: dict[str, tuple[str, ...]] = {
 DISTURBANCES = ("noise",)
 #: detection window after a fault's last cycle, by default (s)
 WINDOW_S = 2.0
-#: steps held between two measurements (bounded memory: ~32 bytes per lane and step)
+#: steps held between two measurements, at most (about 30 bytes per lane and step)
 CHUNK = 128
+
+
+def chunk_for(lanes: int) -> int:
+    """Steps per measurement: the held indications of a chunk stay near 2 MB, in cache
+    (measured: at 4096 lanes a chunk of 16 costs a sixth of one of 128)."""
+    return max(16, min(CHUNK, 2**16 // max(1, lanes)))
 
 
 @dataclass(frozen=True)
@@ -151,7 +157,7 @@ def step_lanes(
     bank = VoterBank(list(params))
     n = inputs.steps
     padded = -(-lanes // 8) * 8  # rows of whole 64-bit words: edges found 8 lanes at a time
-    k_max = CHUNK
+    k_max = chunk_for(lanes)
     # the indications of K steps, row 0 the step before the chunk (power-on: none)
     bufs = {kind: np.zeros((k_max + 1, 4, padded), dtype=bool) for kind in (*SIGNAL_KINDS, "inst")}
     split = np.zeros((k_max + 1, padded), dtype=bool)
@@ -347,6 +353,7 @@ __all__ = [
     "WINDOW_S",
     "LaneMetrics",
     "Scoring",
+    "chunk_for",
     "scored_faults",
     "step_lanes",
 ]
