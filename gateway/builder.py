@@ -23,10 +23,12 @@ from gateway.dbc import load_checked
 from gateway.pipeline import Pipeline
 from gateway.record import Record, instance_name, record_path
 from gateway.record_writer import RecordWriter
+from gateway.reset import ResetInbox
 from gateway.stepper import LoopSettings, Stepper
 
 if TYPE_CHECKING:
     from gateway.loop import Loop
+    from gateway.reset_socket import ResetServer
 
 log = logging.getLogger("quadvote")
 
@@ -66,6 +68,34 @@ class Gateway:
             return None
         instance = instance_name(self.config)
         return RecordWriter(path, opener=lambda: Record(path, instance=instance, clock=clock.now))
+
+    @property
+    def reset_socket_path(self) -> Path | None:
+        """Where ``quadvote reset`` reaches this gateway (:func:`gateway.reset_socket.socket_path`:
+        the daemon's and the command's one answer), None: no local Reset source."""
+        from gateway.reset_socket import socket_path
+
+        return socket_path(self.config)
+
+    def open_reset_server(
+        self, inbox: ResetInbox, answer_within: Callable[[], float] | None = None
+    ) -> ResetServer | None:
+        """The local Reset socket, served by a thread of its own that hands requests to
+        ``inbox`` (give the same inbox to :meth:`loop`), or None without a local source.
+        ``answer_within``: how long a request may wait for a step (default: 2 s, or
+        three periods when longer)."""
+        from gateway.reset_socket import ResetServer
+
+        path = self.reset_socket_path
+        if path is None:
+            return None
+        if answer_within is None:
+            period = self.settings.period_s
+            answer_within = lambda: max(2.0, 3 * period)  # noqa: E731
+        server = ResetServer(
+            path, inbox, instance=instance_name(self.config), answer_within=answer_within
+        )
+        return server.start()
 
     def loop(self, bus: GatewayBus, **kwargs: Any) -> Loop:
         """A :class:`gateway.loop.Loop` on ``bus`` (keywords: Loop's)."""

@@ -36,7 +36,7 @@ from typing import Any
 
 from gateway.errors import ConfigError
 from gateway.paramfile import load_params, params_from_mapping
-from gateway.reset import Condition, ResetPolicy
+from gateway.reset import Condition, LocalResetPolicy, ResetPolicy
 from gateway.schema import Section, shown_value
 from gateway.voter.params import Params
 from gateway.voter.roles import ROLES
@@ -390,7 +390,7 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
         seen[var.name] = var.key
         variables.append(var)
     _check_reset_sources(source, variables)
-    reset_policy = _reset_policy(top, rate)
+    reset_policy = _reset_policy(top, rate, base, [v.name for v in variables])
     top.done()
     return GatewayConfig(
         source=source,
@@ -432,7 +432,7 @@ def _check_reset_sources(source: str, variables: list[VariableConfig]) -> None:
                 )
 
 
-def _reset_policy(top: Section, rate: float) -> ResetPolicy:
+def _reset_policy(top: Section, rate: float, base: Path, names: list[str]) -> ResetPolicy:
     s = top.section("reset_policy", {})
     interval = s.number("min_interval_s", 1.0, ge=0)
     conditions = []
@@ -446,8 +446,37 @@ def _reset_policy(top: Section, rate: float) -> ResetPolicy:
         _check_timeout(c, "timeout_s", timeout, rate)
         c.done()
         conditions.append(Condition(message, signal, frozenset(values), timeout, c.path))
+    local = _local_reset(s, base, names)
     s.done()
-    return ResetPolicy(interval, tuple(conditions))
+    return ResetPolicy(interval, tuple(conditions), local)
+
+
+def _local_reset(s: Section, base: Path, names: list[str]) -> LocalResetPolicy:
+    """``reset_policy.local``: true/false, or ``{enabled, socket, variables}``."""
+    key = s.key_path("local")
+    value = s.raw("local", None)
+    if value is None:
+        return LocalResetPolicy(key=key)
+    if isinstance(value, bool):
+        return LocalResetPolicy(enabled=value, key=key)
+    if not isinstance(value, Mapping):
+        raise s.fail("local", "must be true, false or {enabled, socket, variables}", value)
+    m = Section(value, key, s.source)
+    enabled = m.boolean("enabled", True)
+    socket = _optional_path(m, "socket", base)
+    variables: tuple[str, ...] | None = None
+    if m.raw("variables", None) is not None:
+        items = m.listing("variables")
+        if not items or not all(isinstance(n, str) for n in items):
+            raise m.fail("variables", "must list variable names (or be null: all)", items)
+        for n in items:
+            if n not in names:
+                raise m.fail("variables", f"no variable {n!r} (variables: {', '.join(names)})")
+        if len(set(items)) != len(items):
+            raise m.fail("variables", "lists a variable twice", items)
+        variables = tuple(items)
+    m.done()
+    return LocalResetPolicy(enabled, socket, variables, key)
 
 
 def _optional_path(s: Section, key: str, base: Path) -> Path | None:

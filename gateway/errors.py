@@ -12,7 +12,8 @@ or line, the value.
      +-- InputError           malformed input data (a CSV line, a log file)
      +-- BusError             the CAN interface cannot be opened or used
      +-- RecordError          the maintenance record (SQLite) cannot be used
- +-- FleetError           a Dask cluster for a sweep cannot be had or used
+     +-- LocalResetError      the local Reset socket (quadvote reset) cannot be set up or reached
+     +-- FleetError           a Dask cluster for a sweep cannot be had or used
 """
 
 from __future__ import annotations
@@ -44,6 +45,10 @@ class BusError(QuadvoteError):
 
 class RecordError(QuadvoteError):
     """The maintenance record cannot be opened or written."""
+
+
+class LocalResetError(QuadvoteError):
+    """The local Reset socket cannot be set up (the daemon) or reached (``quadvote reset``)."""
 
 
 class FleetError(QuadvoteError):

@@ -25,6 +25,9 @@ business. This shell adds what needs a real clock and real I/O:
   file, database or network I/O beyond the bus, and systemd's notify datagram,
   a non-blocking local send that must come from here (a stalled loop must stop
   pinging the watchdog);
+* local Reset requests (``quadvote reset``) arrive from the socket's own thread
+  through an inbox the stepping core empties at a step: this thread never
+  touches that socket;
 * control by flags, so that signal handlers and tests share one path:
   :meth:`Loop.request_stop` (SIGTERM, SIGINT: stop after the current slot) and
   :meth:`Loop.request_reload` (SIGHUP: the config is read and checked in a
@@ -57,6 +60,7 @@ from gateway.clock import MONOTONIC, Clock
 from gateway.errors import QuadvoteError
 from gateway.pipeline import Pipeline, StepResult
 from gateway.record_writer import RecordWriter
+from gateway.reset import ResetInbox
 from gateway.sdnotify import SdNotify
 from gateway.stepper import LoopSettings, Step, Stepper, StepStats
 
@@ -146,7 +150,10 @@ class Loop:
         reloader: Callable[[], Gateway] | None = None,
         clock: Clock = MONOTONIC,
         after_slot: Callable[[Loop], None] | None = None,
+        resets: ResetInbox | None = None,
     ) -> None:
+        """``resets``: the local Reset requests (``quadvote reset``) the socket's thread
+        (:mod:`gateway.reset_socket`) hands over; the stepping core decides them."""
         self.bus = bus
         self.record = record
         self.notifier = notifier or SdNotify(env={})
@@ -154,7 +161,7 @@ class Loop:
         self.clock = clock
         self.after_slot = after_slot  # a hook run at the end of every slot (tests, demo)
         self.stats = LoopStats()
-        self.stepper = Stepper(pipeline, settings, stats=self.stats)
+        self.stepper = Stepper(pipeline, settings, stats=self.stats, resets=resets)
         self._stop = threading.Event()
         self._reload_requested = False
         self._reload_thread: threading.Thread | None = None

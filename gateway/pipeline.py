@@ -25,7 +25,8 @@ Reset: a Reset source's frames go through :class:`gateway.reset.ResetGate`
 (edges, rate limit, inhibit conditions): an accepted Reset sets Reset for the
 next step of the variables it is a source of, and every decision becomes a
 ``reset`` event at that step, ``applied`` or ``refused``, its detail the
-source and the reason.
+source and the reason. The local source (``quadvote reset``) is decided by
+:meth:`Pipeline.local_reset` at a step, by the same gate, and applied in it.
 
 Fault events: each step's :class:`VoterOutput` is compared with the previous
 one (the first with the power-on state: all valid, no fault) and every change
@@ -36,7 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from operator import attrgetter
 from typing import Any, NamedTuple
@@ -51,7 +52,7 @@ from gateway.config import E2EConfig, GatewayConfig
 from gateway.dbc import e2e_profile, frame_key, require_valid, uses_e2e
 from gateway.e2e import REASONS, E2EChecker, E2EProtector, Reason
 from gateway.errors import ConfigError
-from gateway.reset import ResetDecision, ResetGate
+from gateway.reset import LocalAnswer, ResetDecision, ResetGate
 from gateway.voter.roles import EVENT_ROLES, VALIDITY_EVENTS
 
 #: linux/can/error.h: error class bits in the arbitration id of an error frame
@@ -380,6 +381,54 @@ class Pipeline:
                 self._reset_next[d.variable] = True
         self.stats.resets_refused = self.reset_gate.refused
         self._reset_decisions.extend(decided)
+
+    def local_reset(
+        self,
+        variables: Sequence[str] | None,
+        source: str,
+        t: float,
+        quiet_as: str | None = None,
+    ) -> LocalAnswer:
+        """A local Reset request (``quadvote reset``), decided at ``t`` by the Reset gate.
+
+        Called by the stepping core right before the step at ``t``, so that an accepted
+        Reset is applied in that very step. ``variables`` None: every variable the
+        local source may reset (``reset_policy.local.variables``, default all). A name
+        that is no variable makes the whole request an error: nothing is reset. A
+        variable the local source may not reset is refused, and recorded as such.
+        """
+        policy = self.config.reset_policy.local
+        names = self.names
+        if not policy.enabled:
+            return LocalAnswer(t, error=f"{policy.key} is off in the running config")
+        if variables is None:
+            chosen = list(policy.variables or names)
+        else:
+            unknown = [n for n in variables if n not in names]
+            if unknown:
+                return LocalAnswer(
+                    t, error=f"no variable {unknown[0]!r} (variables: {', '.join(names)})"
+                )
+            chosen = list(dict.fromkeys(variables))
+        allowed = policy.variables
+        gate = self.reset_gate
+        decided: list[ResetDecision] = []
+        barred = [names.index(n) for n in chosen if allowed is not None and n not in allowed]
+        if barred:
+            listed = ", ".join(allowed or ())
+            reason = f"not from the local source ({policy.key}.variables: {listed})"
+            decided += gate.refuse(source, barred, t, "local", reason, quiet_as)
+        ok = [names.index(n) for n in chosen if allowed is None or n in allowed]
+        decided += gate.decide(source, ok, t, quiet_as)
+        self._decide([d for d in decided if d.recorded])
+        by_variable = {d.variable: d for d in decided}
+        return LocalAnswer(
+            t,
+            tuple(
+                (n, by_variable[names.index(n)].accepted, by_variable[names.index(n)].reason)
+                for n in chosen
+            ),
+        )
 
     def expect_from(self, t: float) -> None:
         """From ``t`` on, a lane never heard is expected by :meth:`ready` for its timeout,

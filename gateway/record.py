@@ -169,7 +169,8 @@ def open_record(config: Any, environ: Mapping[str, str] | None = None) -> Record
 # ------------------------------------------------------------------------ permissions
 
 
-def _user() -> str:
+def user_text() -> str:
+    """This process's user for messages: ``alice (uid 1000)``."""
     uid = os.geteuid()
     try:
         name = pwd.getpwuid(uid).pw_name
@@ -178,7 +179,8 @@ def _user() -> str:
     return f"{name} (uid {uid})"
 
 
-def _owner(st: os.stat_result) -> str:
+def owner_text(st: os.stat_result) -> str:
+    """``owned by quadvote:quadvote, mode 0640`` for messages."""
     try:
         user = pwd.getpwuid(st.st_uid).pw_name
     except KeyError:
@@ -190,7 +192,7 @@ def _owner(st: os.stat_result) -> str:
     return f"owned by {user}:{group}, mode {stat.S_IMODE(st.st_mode):04o}"
 
 
-def _group_hint(st: os.stat_result, bit: int) -> str:
+def group_hint(st: os.stat_result, bit: int) -> str:
     """``; add alice to group quadvote ...`` when the group would have the access."""
     if not st.st_mode & bit or st.st_gid in os.getgroups() or st.st_gid == os.getegid():
         return ""
@@ -208,7 +210,7 @@ def permission_problem(path: Path, write: bool) -> str | None:
     Checks the directory (enter; create files, for a writer: the ``-wal``,
     ``-shm`` and ``-lock`` files go there), the record and SQLite's side files.
     """
-    me = _user()
+    me = user_text()
     parent = path.parent
     try:
         pst = os.stat(parent)
@@ -217,7 +219,7 @@ def permission_problem(path: Path, write: bool) -> str | None:
     except PermissionError:
         return f"{me} cannot reach its directory {parent}"
     if not os.access(parent, os.X_OK):
-        return f"{me} cannot enter its directory {parent} ({_owner(pst)})" + _group_hint(
+        return f"{me} cannot enter its directory {parent} ({owner_text(pst)})" + group_hint(
             pst, stat.S_IXGRP
         )
     files = [path, Path(f"{path}-wal"), Path(f"{path}-shm")]
@@ -227,12 +229,12 @@ def permission_problem(path: Path, write: bool) -> str | None:
         except FileNotFoundError:
             continue
         if not os.access(f, os.R_OK):
-            return f"{me} cannot read {f.name} ({_owner(fst)})" + _group_hint(fst, stat.S_IRGRP)
+            return f"{me} cannot read {f.name} ({owner_text(fst)})" + group_hint(fst, stat.S_IRGRP)
         if write and not os.access(f, os.W_OK):
-            return f"{me} cannot write {f.name} ({_owner(fst)})"
+            return f"{me} cannot write {f.name} ({owner_text(fst)})"
     if write and not os.access(parent, os.W_OK):
         return (
-            f"{me} cannot create files in its directory {parent} ({_owner(pst)}); "
+            f"{me} cannot create files in its directory {parent} ({owner_text(pst)}); "
             "SQLite keeps its -wal and -shm files there"
         )
     return None
@@ -343,7 +345,7 @@ class Record:
         except OSError as exc:
             raise RecordError(
                 f"{self.path}: cannot create the record's directory: {exc.strerror} "
-                f"(running as {_user()})"
+                f"(running as {user_text()})"
             ) from exc
         self._lock = RecordLock(self.path, instance)
         try:

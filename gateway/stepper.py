@@ -38,6 +38,7 @@ import numpy as np
 
 from gateway.config import MODES
 from gateway.pipeline import Pipeline, StepResult
+from gateway.reset import LocalAnswer, LocalRequest, ResetInbox
 from gateway.voter import BankState, VoterBank
 
 
@@ -134,15 +135,21 @@ class Stepper:
         *,
         stats: StepStats | None = None,
         stage: Callable[[float], StepResult] | None = None,
+        resets: ResetInbox | None = None,
     ) -> None:
         """``stage``: what a step runs at its time instead of ``pipeline.step`` (a
         parameter sweep feeds :meth:`Pipeline.inputs` to a bank of its own). Its
         results are not the pipeline's variables, so the stepper then keeps no time
-        at quality below 4 (:meth:`quality_below_4_s` stays at 0)."""
+        at quality below 4 (:meth:`quality_below_4_s` stays at 0).
+
+        ``resets``: local Reset requests (``quadvote reset``), decided at the next step
+        by :meth:`Pipeline.local_reset` right before the pipeline steps, so that an
+        accepted one is applied in that step, and answered right after it."""
         self.pipeline = pipeline
         self.settings = settings
         self.stats = stats if stats is not None else StepStats()
         self._stage = stage
+        self.resets = resets
         self.last: Step | None = None  # the newest step
         self._frame_mode = settings.mode == "frame"
         self._last_t: float | None = None
@@ -233,7 +240,12 @@ class Stepper:
     # -- the step ---------------------------------------------------------------------
     def _step(self, t: float, on_frames: bool) -> Step:
         stage = self._stage
+        inbox = self.resets
+        asked = self._local_resets(inbox, t) if inbox is not None and inbox.pending else None
         result = self.pipeline.step(t) if stage is None else stage(t)
+        if asked:
+            for request, answer in asked:
+                request.reply(answer)
         st = self.stats
         st.steps += 1
         if on_frames:
@@ -251,6 +263,15 @@ class Stepper:
         step = Step(self.slot, t, on_frames, result, divisor > 0 and st.steps % divisor == 0)
         self.last = step
         return step
+
+    def _local_resets(self, inbox: ResetInbox, t: float) -> list[tuple[LocalRequest, LocalAnswer]]:
+        """The local requests waiting, decided at ``t`` (answered after the step)."""
+        pipeline = self.pipeline
+        return [
+            (r, pipeline.local_reset(r.variables, r.peer.source, t, r.peer.quiet_as))
+            for r in inbox.take()
+            if r.claim()
+        ]
 
     def _see_quality(self) -> None:
         """Open and close the intervals at quality below 4 (only on a change: cheap)."""

@@ -140,6 +140,50 @@ def test_config_warnings_are_logged_once_not_on_every_reload(tmp_path: Path) -> 
     assert len(warnings) == len(set(warnings)), "a warning repeated by a reload"
 
 
+def _reset(config: Path, *extra: str) -> tuple[int, subprocess.CompletedProcess[str]]:
+    """``quadvote reset -c config``: its pid (the source the record names) and its result."""
+    proc = subprocess.Popen(
+        [*QUADVOTE, "reset", "-c", str(config), *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    out, err = proc.communicate(timeout=60)
+    return proc.pid, subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+@pytest.mark.realtime
+def test_quadvote_reset_reaches_a_running_daemon(tmp_path: Path) -> None:
+    """The command against a real daemon: its socket (mode 0660, beside the record), the
+    decision it answers, the rows it leaves, the socket gone after the stop."""
+    import pwd
+    import stat
+
+    record = tmp_path / "rec.sqlite"
+    config = write_config(tmp_path, record=str(record), reset_policy={"min_interval_s": 3600})
+    sock = tmp_path / "rec.reset.sock"
+    notify = Notify(tmp_path)
+    with running(config, notify) as proc:
+        notify.wait_for("READY=1")
+        assert stat.S_IMODE(os.stat(sock).st_mode) == 0o660
+        pid1, first = _reset(config)
+        pid2, second = _reset(config, "--variable", "AOA")
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    assert (first.returncode, first.stdout, first.stderr) == (0, "AOA: applied\n", "")
+    assert second.returncode == 1
+    reason = "rate limit: the previous Reset was "
+    assert second.stdout.startswith(f"AOA: refused: {reason}"), second.stdout
+    assert proc.returncode == 0, err
+    assert f"local Reset on {sock}" in err
+    assert not sock.exists()
+    me = f"local:uid={os.getuid()}({pwd.getpwuid(os.getuid()).pw_name})"
+    rows = [(r.state, r.detail) for r in read_events(record) if r.kind == "reset"]
+    assert rows[0] == ("applied", f"{me},pid={pid1}")
+    assert rows[1][0] == "refused" and rows[1][1].startswith(f"{me},pid={pid2}: {reason}")
+    assert len(rows) == 2
+
+
 @pytest.mark.realtime
 def test_fault_record_survives_a_restart(tmp_path: Path) -> None:
     record = tmp_path / "rec.sqlite"

@@ -85,7 +85,7 @@ def test_reset_policy_keys(tmp_path: Path) -> None:
             {"allow_when": [{"message": "QV_Reset", "signal": "S", "when": 1}]},
             r"allow_when\[0\]\.when: unknown key",
         ),
-        ({"local": True}, r"reset_policy\.local: unknown key"),
+        ({"locals": True}, r"reset_policy\.locals: unknown key"),
     ],
 )
 def test_reset_policy_errors_name_the_key(tmp_path: Path, policy: Any, pattern: str) -> None:
@@ -182,8 +182,8 @@ def test_inhibit_conditions() -> None:
     (d,) = gate.level(SRC, 1, [0], 1.6)  # the discrete stopped coming
     assert d.reason == "inhibited: ADC_Discretes.OnGround not received for 1.2 s (timeout_s 0.5)"
     # a local request passes the same conditions
-    (d,) = gate.request("local (uid 0 root)", [0], 1.7)
-    assert not d.accepted and d.source == "local (uid 0 root)"
+    (d,) = gate.decide("local:uid=0(root),pid=1", [0], 1.7)
+    assert not d.accepted and d.source == "local:uid=0(root),pid=1"
 
 
 def test_only_from_e2e_protected_frames_when_e2e_is_configured() -> None:

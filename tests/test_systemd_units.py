@@ -47,6 +47,10 @@ def test_service_essentials() -> None:
     assert "DynamicUser" not in svc
     assert svc["User"] == svc["Group"] == "quadvote"
     assert svc["StateDirectoryMode"] == "0750" and svc["UMask"] == "0027"
+    # the local Reset socket: one runtime directory per instance, the group may enter;
+    # no user namespace of its own, in which SO_PEERCRED would name every asker nobody
+    assert svc["RuntimeDirectory"] == "quadvote/%i" and svc["RuntimeDirectoryMode"] == "0750"
+    assert "PrivateUsers" not in svc
 
 
 def test_sysusers_creates_the_units_user() -> None:

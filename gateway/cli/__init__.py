@@ -27,6 +27,7 @@ SUBCOMMANDS: dict[str, str] = {
     "check-config": "check_config",
     "dbc": "dbc",
     "faults": "faults",
+    "reset": "reset",
     "run": "run",
     "demo": "demo",
     "simulate": "simulate",

@@ -3,7 +3,8 @@
 Order of start-up, and why: config and DBC are checked first (a bad file is an
 ``error: ...`` before anything touches the bus); then the maintenance record is
 opened (its writer thread starts before the real-time settings, so it never
-runs at the loop's priority); then the real-time settings (before the bus, so
+runs at the loop's priority), and the local Reset socket (``quadvote reset``;
+its thread too); then the real-time settings (before the bus, so
 that mlockall covers its buffers); then the bus (a missing interface is a
 one-line error naming the vcan commands); READY=1 only once the bus is open.
 SIGHUP re-reads the same file with the same command-line overrides;
@@ -22,6 +23,8 @@ import os
 import queue
 import sys
 
+from gateway.cli.argtypes import positive_seconds
+
 HELP = "run the gateway: vote the configured sensors on the CAN bus until stopped"
 
 #: journald reads a "<N>" syslog priority at the start of each line (SyslogLevelPrefix)
@@ -34,16 +37,6 @@ _PRIORITY = {
 }
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds (got {text!r})") from None
-    if not value > 0 or value != value or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds (got {text!r})")
-    return value
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-c", "--config", required=True, metavar="CONFIG", help="gateway YAML")
     parser.add_argument("--interface", help="python-can interface (overrides bus.interface)")
@@ -52,7 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--mode", choices=("timer", "frame"), help="vote on the timer or on fresh frames"
     )
     parser.add_argument(
-        "--duration", type=_positive, metavar="S", help="stop after S seconds (default: never)"
+        "--duration",
+        type=positive_seconds,
+        metavar="S",
+        help="stop after S seconds (default: never)",
     )
 
 
@@ -104,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from gateway import builder, rt
+    from gateway.reset import ResetInbox
     from gateway.sdnotify import SdNotify
 
     log = logging.getLogger("quadvote")
@@ -113,6 +110,13 @@ def _run(args: argparse.Namespace) -> int:
     config, settings = gw.config, gw.settings
     record = gw.open_record()
     path = gw.record_path
+    inbox = ResetInbox()
+    try:
+        server = gw.open_reset_server(inbox)
+    except BaseException:
+        if record is not None:
+            record.close()
+        raise
     rt.apply(
         config.realtime.priority,
         config.realtime.lock_memory,
@@ -122,6 +126,8 @@ def _run(args: argparse.Namespace) -> int:
     try:
         bus = gw.open_bus()
     except BaseException:
+        if server is not None:
+            server.close()
         if record is not None:
             record.log("error", f"cannot start: bus {config.bus.interface}:{config.bus.channel}")
             record.close()
@@ -132,16 +138,18 @@ def _run(args: argparse.Namespace) -> int:
         record=record,
         notifier=notifier,
         reloader=builder.reloader(args.config, config, warned=warned, **overrides),
+        resets=inbox,
     )
     loop.install_signal_handlers()
     log.info(
-        "running %s on %s, %g Hz, %s mode, %d variables%s",
+        "running %s on %s, %g Hz, %s mode, %d variables%s%s",
         args.config,
         bus.name,
         settings.rate_hz,
         settings.mode,
         len(gw.pipeline.names),
         f", record {path}" if path else "",
+        f", local Reset on {server.path}" if server is not None else ", no local Reset",
     )
     notifier.ready(f"bus {bus.name} open")
     try:
@@ -149,6 +157,8 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         summary = loop.summary_text()
         notifier.stopping(loop.status_text())
+        if server is not None:
+            server.close()
         bus.shutdown()
         if record is not None:
             record.close()
