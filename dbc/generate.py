@@ -14,8 +14,16 @@ are made by :mod:`gateway.dbcgen` from the gateway config, exactly as
 database, the generated bench16.yaml for the benchmark's.
 
 Sensor lane ``<VAR>_<n>_Data``, id ``0x100 + 0x10*v + n`` (n = 1..4), 4 bytes,
-sent by node ``<VAR>_<n>``: value (16-bit signed, scaled), validity bit, 4-bit
-counter; all Intel byte order, standard 11-bit ids.
+sent by node ``<VAR>_<n>``: an AUTOSAR E2E header (CRC-8 in byte 0, the 4-bit alive
+counter in the low nibble of byte 1), the validity bit 12, the value (16-bit signed,
+scaled) in bytes 2..3; all Intel byte order, standard 11-bit ids. The header serves
+E2E profiles 1 and 2 alike (CRC byte 0, counter byte 1 is profile 2's fixed layout
+and profile 1's offset 0), and the alive counter alone (``profile: alive``).
+
+``config/bench-e2e.yaml`` runs the bench with E2E profile 1 on every sensor; the
+frames it adds, a protected Reset command and the E2E status frame, are made by
+:mod:`gateway.dbcgen` from it into ``dbc/quadvote_e2e.dbc``, exactly as
+``quadvote dbc -c config/bench-e2e.yaml -o dbc/quadvote_e2e.dbc`` writes them.
 """
 
 from __future__ import annotations
@@ -91,17 +99,25 @@ def sensor_messages(variables: tuple[Var, ...]) -> list[MessageDef]:
         for n in (1, 2, 3, 4):
             node = f"{var.name}_{n}"
             title = var.title[0].upper() + var.title[1:]
-            value = SignalDef(
-                f"{node}_Value", 0, 16, True, var.scale, 0.0, var.minimum, var.maximum,
-                var.unit, ("QUADVOTE",), f"{title} measured by lane {n}.",
+            crc = _bit(
+                f"{node}_CRC", 0, 8, 255,
+                "AUTOSAR E2E CRC-8 over the Data ID (the frame id) and the frame: profile 1 "
+                "(SAE J1850) or 2 (8H2F), as the gateway's e2e: says (docs/e2e.md).",
+            )  # fmt: skip
+            counter = _bit(
+                f"{node}_Counter", 8, 4, 15,
+                "AUTOSAR E2E alive counter, +1 per frame (0..14 in profile 1).",
             )  # fmt: skip
             valid = _bit(
-                f"{node}_Valid", 16, 1, 1, f"Input validity of lane {n} (sensor self-monitoring).",
+                f"{node}_Valid", 12, 1, 1, f"Input validity of lane {n} (sensor self-monitoring).",
                 ((0, "Invalid"), (1, "Valid")),
             )  # fmt: skip
-            counter = _bit(f"{node}_Counter", 20, 4, 15, "Rolling counter, +1 per frame.")
+            value = SignalDef(
+                f"{node}_Value", 16, 16, True, var.scale, 0.0, var.minimum, var.maximum,
+                var.unit, ("QUADVOTE",), f"{title} measured by lane {n}.",
+            )  # fmt: skip
             msg = MessageDef(
-                f"{node}_Data", sensor_id(v, n), 4, node, (value, valid, counter),
+                f"{node}_Data", sensor_id(v, n), 4, node, (crc, counter, valid, value),
                 f"{title}, sensor lane {n}.", CYCLE_MS,
             )  # fmt: skip
             out.append(msg)
@@ -195,6 +211,14 @@ def render_config(variables: tuple[Var, ...], dbc: str, title: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def e2e_database(config_path: Path, inputs_text: str) -> str:
+    """The frames config/bench-e2e.yaml adds to the bench DBC (its protected Reset and the
+    E2E status frame): ``quadvote dbc -c config/bench-e2e.yaml -o dbc/quadvote_e2e.dbc``."""
+    config = load_config(config_path)
+    inputs = cantools.database.load_string(inputs_text, database_format="dbc")
+    return dbcgen.render_own(config, dbcgen.plan(config, inputs), "quadvote_e2e")
+
+
 def outputs() -> dict[Path, str]:
     """Each generated file and its text."""
     bench = database(
@@ -213,6 +237,7 @@ def outputs() -> dict[Path, str]:
     )
     return {
         ROOT / "dbc" / "quadvote.dbc": bench,
+        ROOT / "dbc" / "quadvote_e2e.dbc": e2e_database(ROOT / "config" / "bench-e2e.yaml", bench),
         ROOT / "gateway" / "data" / "quadvote.dbc": bench,
         fixtures / "bench16.dbc": bench16,
         fixtures / "bench16.yaml": config16,

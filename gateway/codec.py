@@ -28,8 +28,9 @@ from cantools.database.can import Database, Message, Signal
 
 from gateway import _fastpath
 from gateway._fastpath import PackPlan, VectorPacker
-from gateway.config import WRAPPING_STATUS, GatewayConfig, VariableConfig
+from gateway.config import WRAPPING_STATUS, E2EConfig, GatewayConfig, VariableConfig
 from gateway.dbc import (
+    e2e_profile,
     find_signal,
     is_integer_signal,
     mux_chain,
@@ -37,6 +38,7 @@ from gateway.dbc import (
     raw_limits,
     strict_objections_of,
 )
+from gateway.e2e import E2EProtector
 from gateway.errors import InputError
 from gateway.voter.roles import COUNTER, QUALITY, ROLES, VALUE
 
@@ -322,6 +324,49 @@ class StatusEncoder:
         return make_frame(self.message, self._pack(d))
 
 
+class E2EStatusEncoder:
+    """The E2E status frame (docs/e2e.md): one page per protected sensor, the next page
+    at each :meth:`encode`, round and round. A page holds the newest frame's verdict and
+    the counts per reason since start, saturated at their signal's maximum."""
+
+    def __init__(self, config: GatewayConfig, db: Database) -> None:
+        from gateway.e2e import E2E_PAGE_FIELDS, page_of, page_signal
+
+        cfg = config.e2e_status
+        assert cfg is not None
+        self.message = db.get_message_by_name(cfg.message)
+        mux = self.message.get_signal_by_name(f"{cfg.prefix}_E2EPage")
+        #: (page, variable index, lane, [(field, signal name, raw maximum)])
+        self.pages: list[tuple[int, int, int, list[tuple[str, str, int]]]] = []
+        for v, var in enumerate(config.variables):
+            for lane, sensor in enumerate(var.sensors):
+                if sensor.e2e is None:
+                    continue
+                fields = []
+                for f in E2E_PAGE_FIELDS:
+                    sig = self.message.get_signal_by_name(page_signal(var.name, lane, f))
+                    fields.append((f.name, sig.name, int(RawSpec.of(sig).raw_hi)))
+                self.pages.append((page_of(v, lane), v, lane, fields))
+        self.mux = mux.name
+        self.next = 0  # the index of the next page sent
+
+    def encode(self, verdict: Any, counts: Any, heard: Any) -> can.Message:
+        """The next page: ``verdict`` (V, 4) reason codes of the newest frames, ``counts``
+        (V, 4, reasons) since start, ``heard`` (V, 4) whether a lane ever sent."""
+        from gateway.e2e import NOT_RECEIVED, REASONS
+
+        page, v, lane, fields = self.pages[self.next]
+        self.next = (self.next + 1) % len(self.pages)
+        d: dict[str, int] = {self.mux: page}
+        for name, signal, top in fields:
+            if name == "state":
+                x = int(verdict[v, lane]) if heard[v, lane] else NOT_RECEIVED
+            else:
+                x = int(counts[v, lane, REASONS.index(name)])
+            d[signal] = min(x, top)
+        return make_frame(self.message, self.message.encode(d, scaling=False, strict=False))
+
+
 # --------------------------------------------------------------------------- inputs
 
 
@@ -396,6 +441,14 @@ class InputEncoder:
     whose name ends in ``Counter`` rolls by one per frame of its message. Values outside
     the signal's limits, and NaN marked valid, are refused: a simulation must not send
     what a real sensor cannot.
+
+    A sensor whose variable has ``e2e`` is sent as such a sensor sends: profile 1 or 2,
+    its alive counter and CRC written by :class:`gateway.e2e.E2EProtector` (the
+    ``autosar-e2e`` library, as the gateway's own protected outputs); ``alive``, its
+    counter signal rolling over its full width. :meth:`encode`'s ``e2e_faults`` make a
+    lane's frame a faulty transmitter's: ``bad_crc`` (the CRC byte inverted, as a
+    frame corrupted inside the node) or ``frozen_counter`` (the counter of the frame
+    before, as a stuck or replaying sender; the CRC stays right for it).
     """
 
     def __init__(self, config: GatewayConfig, db: Database) -> None:
@@ -404,6 +457,7 @@ class InputEncoder:
         self._const: dict[str, dict[str, int | float]] = {}
         self._counters: dict[str, tuple[str, int]] = {}
         self._count: dict[str, int] = {}
+        self._protectors: dict[str, E2EProtector] = {}
         for var in config.variables:
             # every signal the variable's lanes fill: (message, signal, lane, value spec or
             # (raw valid, raw invalid))
@@ -427,6 +481,23 @@ class InputEncoder:
             for f in frames:
                 self._prepare(f.message, var.name)
             self._frames.append(frames)
+            for sensor in var.sensors:
+                if sensor.e2e is not None:
+                    self._protect(db.get_message_by_name(sensor.message), sensor.e2e, var.name)
+
+    def _protect(self, msg: Message, spec: E2EConfig, variable: str) -> None:
+        """The E2E sending side of a protected sensor message, once."""
+        if msg.name in self._protectors:
+            return
+        profile, problems = e2e_profile(spec, msg)
+        if profile is None:
+            raise InputError(f"{variable}: cannot protect {msg.name}: {problems[0][1]}")
+        if profile.profile == 0:  # the alive counter alone: its own signal, its full width
+            self._counters[msg.name] = (spec.counter, profile.modulus)
+            return
+        self._counters.pop(msg.name, None)  # the protector writes the counter
+        self._const[msg.name][spec.counter] = 0
+        self._protectors[msg.name] = E2EProtector(profile, msg.length)
 
     def _prepare(self, msg: Message, variable: str) -> None:
         """The constant fill and rolling counter of a message, once."""
@@ -465,8 +536,11 @@ class InputEncoder:
         variable: int | str,
         values: Sequence[float],
         validities: Sequence[bool] = (True, True, True, True),
+        e2e_faults: Sequence[str] | None = None,
     ) -> list[can.Message]:
-        """The frames carrying lanes 1..4 of ``variable`` (one per message and multiplexer page)."""
+        """The frames carrying lanes 1..4 of ``variable`` (one per message and multiplexer
+        page). ``e2e_faults``: per lane, ``""``, ``bad_crc`` or ``frozen_counter`` for the
+        frames that carry its value (E2E-protected sensors only)."""
         v = self.index(variable)
         var: VariableConfig = self.config.variables[v]
         for lane, sensor in enumerate(var.sensors):
@@ -506,9 +580,31 @@ class InputEncoder:
                     )
                 first.setdefault(name, lane)
                 d[name] = ok if valid else bad
+            fault = ""
+            if e2e_faults is not None:
+                fault = next((e2e_faults[lane] for lane, _ in f.values if e2e_faults[lane]), "")
+                if fault == "bad_crc" and msg.name not in self._protectors:
+                    raise InputError(
+                        f"{var.name}: bad_crc: {msg.name} carries no CRC (E2E profile 1 or 2)"
+                    )
+                counted = msg.name in self._protectors or msg.name in self._counters
+                if fault == "frozen_counter" and not counted:
+                    raise InputError(f"{var.name}: frozen_counter: {msg.name} carries no counter")
             if msg.name in self._counters:
                 name, mod = self._counters[msg.name]
+                if fault == "frozen_counter":
+                    self._count[msg.name] -= 1  # the previous frame's counter again
                 d[name] = self._count[msg.name] % mod
                 self._count[msg.name] += 1
-            out.append(make_frame(msg, msg.encode(d, scaling=False, strict=False)))
+            payload = msg.encode(d, scaling=False, strict=False)
+            tx = self._protectors.get(msg.name)
+            if tx is not None:
+                buf = bytearray(payload)
+                if fault == "frozen_counter":
+                    tx.counter = (tx.counter - 1) % tx.profile.modulus
+                tx.protect(buf)
+                if fault == "bad_crc":
+                    buf[tx.profile.offset] ^= 0xFF
+                payload = bytes(buf)
+            out.append(make_frame(msg, payload))
         return out

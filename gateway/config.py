@@ -288,6 +288,23 @@ class StatusConfig:
     signals: tuple[OutputSignal, ...]  # role in STATUS_ROLES, lane None
     key: str
     frame_id: int | None = None
+    prefix: str = "QV"
+
+
+@dataclass(frozen=True)
+class E2EStatusConfig:
+    """The E2E status frame (docs/e2e.md): a multiplexed message, one page per protected
+    sensor with the newest verdict and the counts per reason.
+
+    ``explicit``: the config names it (then the DBC must have it); otherwise it is the
+    default for a config with protected inputs, sent when the DBC has it.
+    """
+
+    message: str
+    prefix: str  # the page number signal is <prefix>_E2EPage
+    key: str
+    frame_id: int | None = None
+    explicit: bool = True
 
 
 @dataclass(frozen=True)
@@ -318,6 +335,7 @@ class GatewayConfig:
     variables: tuple[VariableConfig, ...]
     # gateway.reset: edges, rate limit, inhibit conditions, the local source
     reset_policy: ResetPolicy = dataclasses.field(default_factory=ResetPolicy)
+    e2e_status: E2EStatusConfig | None = None  # the E2E status frame (pages per sensor)
 
     @property
     def period_s(self) -> float:
@@ -391,6 +409,7 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
         variables.append(var)
     _check_reset_sources(source, variables)
     reset_policy = _reset_policy(top, rate, base, [v.name for v in variables])
+    e2e_status = _e2e_status(top, status, variables)
     top.done()
     return GatewayConfig(
         source=source,
@@ -407,6 +426,7 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
         reset=reset,
         variables=tuple(variables),
         reset_policy=reset_policy,
+        e2e_status=e2e_status,
     )
 
 
@@ -658,7 +678,43 @@ def _status(top: Section) -> StatusConfig | None:
     names.done()
     frame_id = _frame_id(s)
     s.done()
-    return StatusConfig(message, tuple(signals), "status", frame_id)
+    return StatusConfig(message, tuple(signals), "status", frame_id, prefix)
+
+
+def _e2e_status(
+    top: Section, status: StatusConfig | None, variables: list[VariableConfig]
+) -> E2EStatusConfig | None:
+    """``e2e_status``: a message name or ``{message, prefix, frame_id}``; null: none. Left
+    out, a config with protected inputs has ``<status prefix>_E2EStatus``, sent when the
+    DBC has it (``quadvote dbc`` makes it)."""
+    from gateway.e2e import E2E_MAX_VARIABLES
+
+    protected = any(s.e2e is not None for v in variables for s in v.sensors)
+    if not top.has("e2e_status"):
+        if not protected:
+            return None
+        prefix = status.prefix if status is not None else "QV"
+        return E2EStatusConfig(f"{prefix}_E2EStatus", prefix, "e2e_status", None, False)
+    value = top.raw("e2e_status")
+    if value is None:
+        return None
+    if isinstance(value, str):
+        value = {"message": value}
+    s = Section(value, "e2e_status", top.source)
+    message = _name(s, "message")
+    prefix = _name(s, "prefix", "QV")
+    frame_id = _frame_id(s)
+    s.done()
+    if not protected:
+        raise top.fail("e2e_status", "needs E2E-protected inputs (e2e: on a variable)", value)
+    protected_vars = [v for v in variables if any(x.e2e is not None for x in v.sensors)]
+    if variables.index(protected_vars[-1]) >= E2E_MAX_VARIABLES:
+        raise top.fail(
+            "e2e_status",
+            f"pages tell apart the first {E2E_MAX_VARIABLES} variables only: put the protected "
+            "ones first",
+        )
+    return E2EStatusConfig(message, prefix, "e2e_status", frame_id, True)
 
 
 def _output(s: Section, var_name: str) -> OutputConfig:

@@ -46,7 +46,7 @@ from gateway.config import (
     SignalRef,
     VariableConfig,
 )
-from gateway.e2e import E2EProfile
+from gateway.e2e import E2E_PAGE_FIELDS, E2EProfile, page_of, page_signal
 from gateway.errors import DbcError
 
 #: payload lengths a CAN FD frame can have
@@ -408,9 +408,15 @@ class _Checker:
 
     # -- lookups ---------------------------------------------------------------------
     def message(
-        self, key: str, name: str, output: bool = False, ours: bool = False
+        self,
+        key: str,
+        name: str,
+        output: bool = False,
+        ours: bool = False,
+        multiplexed: bool = False,
     ) -> Message | None:
-        """The message, or an error; ``ours``: a message ``quadvote dbc`` can generate."""
+        """The message, or an error; ``ours``: a message ``quadvote dbc`` can generate;
+        ``multiplexed``: an output that may be (the E2E status frame's pages)."""
         msg = find_message(self.db, name)
         if msg is None:
             text = f"message {name!r} is not in {self.files}{_suggest(name, self.names)}"
@@ -424,7 +430,7 @@ class _Checker:
         if msg.is_container:
             self.report.error(key, f"message {name!r} is a container message (not supported)")
             return None
-        if output and msg.is_multiplexed():
+        if output and msg.is_multiplexed() and not multiplexed:
             self.report.error(
                 key, f"message {name!r} is multiplexed: quadvote sends plain messages only"
             )
@@ -688,10 +694,12 @@ class _Checker:
             )
         self.outputs[slot] = (msg.name, key)
 
-    def sent_message(self, key: str, name: str, frame_id: int | None) -> Message | None:
-        """A message quadvote sends (an output or the status): found, plain, of the id the
-        config expects, and no other output's."""
-        msg = self.message(f"{key}.message", name, output=True, ours=True)
+    def sent_message(
+        self, key: str, name: str, frame_id: int | None, multiplexed: bool = False
+    ) -> Message | None:
+        """A message quadvote sends (an output or the status): found, plain (but the E2E
+        status frame), of the id the config expects, and no other output's."""
+        msg = self.message(f"{key}.message", name, output=True, ours=True, multiplexed=multiplexed)
         if msg is not None:
             self.frame_id(f"{key}.frame_id", msg, frame_id)
             self.output_slot(f"{key}.message", msg)
@@ -817,6 +825,62 @@ class _Checker:
             )
         self.unmapped(f"{st.key}.message", msg, set(mapped))
 
+    def e2e_status_checks(self) -> None:
+        """The E2E status frame: for every protected sensor a page of unsigned integer
+        signals, multiplexed by ``<prefix>_E2EPage`` (the layout ``quadvote dbc`` writes;
+        docs/e2e.md)."""
+        cfg = self.config.e2e_status
+        if cfg is None or (not cfg.explicit and find_message(self.db, cfg.message) is None):
+            return  # none, or the default and the DBC has none: not sent
+        msg = self.sent_message(cfg.key, cfg.message, cfg.frame_id, multiplexed=True)
+        if msg is None:
+            return
+        mux = self.signal(f"{cfg.key}.prefix", msg, f"{cfg.prefix}_E2EPage")
+        if mux is None:
+            return
+        pages = [
+            (v, lane, var.name)
+            for v, var in enumerate(self.config.variables)
+            for lane, sensor in enumerate(var.sensors)
+            if sensor.e2e is not None
+        ]
+        top = page_of(pages[-1][0], pages[-1][1])
+        if not mux.is_multiplexer or not is_integer_signal(mux) or (1 << mux.length) <= top:
+            self.report.error(
+                f"{cfg.key}.prefix",
+                f"signal {mux.name} must be the multiplexer of {msg.name}, an unsigned integer "
+                f"that holds page {top}",
+            )
+            return
+        mapped = {mux.name}
+        for v, lane, name in pages:
+            page = page_of(v, lane)
+            for pf in E2E_PAGE_FIELDS:
+                sname = page_signal(name, lane, pf)
+                sig = find_signal(msg, sname)
+                where = f"page {page} ({name} lane {lane + 1})"
+                if sig is None:
+                    self.report.error(
+                        f"{cfg.key}.message",
+                        f"signal {sname!r} of {where} is not in {msg.name}; quadvote dbc "
+                        "writes the frame",
+                    )
+                    continue
+                mapped.add(sname)
+                width = 3 if pf.name == "state" else 1
+                if (
+                    list(sig.multiplexer_ids or ()) != [page]
+                    or not is_integer_signal(sig)
+                    or sig.is_signed
+                    or sig.length < width
+                ):
+                    self.report.error(
+                        f"{cfg.key}.message",
+                        f"signal {sname} must be an unsigned integer of {where} only "
+                        f"({mux.name} = {page})",
+                    )
+        self.unmapped(f"{cfg.key}.message", msg, mapped)
+
     # -- ids and files ---------------------------------------------------------------
     def id_checks(self) -> None:
         """No output id is also an input; no used id or name is defined twice in one file."""
@@ -863,6 +927,7 @@ class _Checker:
             self.output_checks(var)
         self.reset_conditions()
         self.status_checks()
+        self.e2e_status_checks()
         self.id_checks()
         self.lenient_warning()
         return self.report

@@ -24,19 +24,34 @@ the same functions, so the two can never drift apart.
   fits its frame (8 bytes, or the bus's CAN FD length).
 * **Status and Reset**: the status signals of :data:`gateway.config.STATUS_ROLES`
   packed in order (those it marks ``generated``, and those the config names); a
-  Reset message gets one bit per Reset signal the config names.
+  Reset message gets one bit per Reset signal the config names, after an AUTOSAR
+  E2E header (CRC byte 0, alive counter in the low nibble of byte 1) when a Reset
+  source protects it.
+* **E2E status**: for a config with protected inputs, the multiplexed E2E status
+  frame of :data:`gateway.e2e.E2E_PAGE_FIELDS`: one page per protected sensor.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from cantools.database.can import Database, Signal
 
-from gateway.config import STATUS_ROLES, GatewayConfig, OutputSignal, SignalRef, VariableConfig
+from gateway.config import (
+    STATUS_ROLES,
+    E2EConfig,
+    GatewayConfig,
+    OutputSignal,
+    SignalRef,
+    VariableConfig,
+)
 from gateway.dbc import FD_LENGTHS, find_message, find_signal, frame_key
+from gateway.e2e import E2E_PAGE_BITS, E2E_PAGE_FIELDS, page_of, page_signal
 from gateway.errors import DbcError
 from gateway.voter.roles import BY_NAME, FAULT_EVENTS, QUALITY, VALIDITY_EVENTS, VALUE, describe
 
@@ -66,6 +81,7 @@ class SignalDef:
     receivers: tuple[str, ...]
     comment: str
     choices: tuple[tuple[int, str], ...] = ()
+    mux: str = ""  # "M": the multiplexer; "m3": present when the multiplexer is 3
 
 
 @dataclass(frozen=True)
@@ -339,11 +355,21 @@ def reset_message(
     nodes: Nodes,
     titles: Mapping[str, str],
     n_variables: int,
+    e2e: E2EConfig | None = None,
 ) -> MessageDef:
     """A Reset command message: one bit per signal; ``refs`` maps each signal to the
-    variables it resets."""
+    variables it resets. With ``e2e``, the AUTOSAR header first: the CRC in byte 0, the
+    alive counter in the low nibble of byte 1, the bits from byte 2."""
     signals = []
-    for at, (signal, variables) in enumerate(refs.items()):
+    first = 0
+    if e2e is not None:
+        assert e2e.crc is not None  # an E2E Reset source has a CRC (profile 1 or 2)
+        signals += [
+            _signal(e2e.crc, 0, 8, (nodes.gateway,), E2E_CRC_TEXT.format(e2e.profile), 255),
+            _signal(e2e.counter, 8, 4, (nodes.gateway,), E2E_COUNTER_TEXT, 15),
+        ]
+        first = 16
+    for at, (signal, variables) in enumerate(refs.items(), first):
         if len(variables) == n_variables and n_variables > 1:
             text = "1 = reset every voted variable."
         elif len(variables) == 1:
@@ -355,12 +381,62 @@ def reset_message(
     return MessageDef(
         name,
         frame_id,
-        max(1, -(-len(signals) // 8)),
+        max(1, -(-(first + len(refs)) // 8)),
         nodes.reset_sender,
         tuple(signals),
         "Reset command: clears every fault indication, persistence counter and miscompare "
         f"filter of the voter for one cycle per frame ({PAPER}, section 2.3).",
         None,
+    )
+
+
+#: the comments of a generated E2E header (docs/e2e.md)
+E2E_CRC_TEXT = "AUTOSAR E2E profile {} CRC over the Data ID and the frame (docs/e2e.md)."
+E2E_COUNTER_TEXT = "AUTOSAR E2E alive counter, +1 per frame."
+
+
+def e2e_status_message(
+    config: GatewayConfig, frame_id: int, *, nodes: Nodes, cycle_ms: int | None
+) -> MessageDef:
+    """The E2E status frame: one page per protected sensor (gateway.e2e's page layout)."""
+    cfg = config.e2e_status
+    assert cfg is not None
+    receivers = nodes.consumers or (NO_NODE,)
+    pages = [
+        (page_of(v, lane), var.name, lane)
+        for v, var in enumerate(config.variables)
+        for lane, sensor in enumerate(var.sensors)
+        if sensor.e2e is not None
+    ]
+    names = tuple((page, f"{name}_{lane + 1}") for page, name, lane in pages)
+    mux = _signal(
+        f"{cfg.prefix}_E2EPage",
+        0,
+        E2E_PAGE_BITS,
+        receivers,
+        "The sensor this page is about: 4 x variable + lane - 1 (config order).",
+        (1 << E2E_PAGE_BITS) - 1,
+        names,
+    )
+    signals = [dataclasses.replace(mux, mux="M")]
+    for page, name, lane in pages:
+        for f in E2E_PAGE_FIELDS:
+            text = f"{f.text[:-1]}: {name} lane {lane + 1}."
+            sd = _signal(
+                page_signal(name, lane, f), f.start, f.bits, receivers, text, (1 << f.bits) - 1,
+                f.choices,
+            )  # fmt: skip
+            signals.append(dataclasses.replace(sd, mux=f"m{page}"))
+    return MessageDef(
+        cfg.message,
+        frame_id,
+        8,
+        nodes.gateway,
+        tuple(signals),
+        "E2E status of the protected sensors: one page per sensor, the next page with every "
+        "status frame; the newest frame's verdict and the frames refused per reason since "
+        "start (saturating at 8191).",
+        cycle_ms,
     )
 
 
@@ -401,13 +477,17 @@ class _Ids:
 
 def _reset_plan(
     config: GatewayConfig, db: Database
-) -> dict[str, tuple[dict[str, list[str]], int | None, str]]:
-    """Missing Reset messages: name -> (signal -> variables, frame_id, config key)."""
+) -> tuple[dict[str, tuple[dict[str, list[str]], int | None, str]], dict[str, E2EConfig]]:
+    """Missing Reset messages: name -> (signal -> variables, frame_id, config key), and the
+    protection of those a source protects."""
     plan: dict[str, tuple[dict[str, list[str]], int | None, str]] = {}
+    protected: dict[str, E2EConfig] = {}
 
     def add(ref: SignalRef, variables: list[str]) -> None:
         if find_message(db, ref.message) is not None:
             return
+        if ref.e2e is not None:
+            protected.setdefault(ref.message, ref.e2e)
         signals, fid, key = plan.setdefault(ref.message, ({}, None, ref.key))
         if ref.frame_id is not None:
             if fid is not None and fid != ref.frame_id:
@@ -426,7 +506,7 @@ def _reset_plan(
     for var in config.variables:
         for ref in var.reset:
             add(ref, [var.name])
-    return plan
+    return plan, protected
 
 
 def plan(
@@ -461,16 +541,20 @@ def plan(
     ids = _Ids({frame_key(m.frame_id, m.is_extended_frame) for m in db.messages}, first_id)
     period_ms = 1000.0 / config.rate_hz
     cycle = round(period_ms) if abs(period_ms - round(period_ms)) < 1e-9 else None
-    resets = _reset_plan(config, db)
+    resets, protected = _reset_plan(config, db)
     outputs = [v for v in config.variables if find_message(db, v.output.message) is None]
     st = config.status
     status = st if st is not None and find_message(db, st.message) is None else None
+    es = config.e2e_status
+    e2e_status = es if es is not None and find_message(db, es.message) is None else None
     for var in outputs:
         ids.reserve(var.output.frame_id, var.output.message, f"{src}{var.output.key}.frame_id")
     for name, (_signals, fid, key) in resets.items():
         ids.reserve(fid, name, f"{src}{key}.frame_id")
     if status is not None:
         ids.reserve(status.frame_id, status.message, f"{src}status.frame_id")
+    if e2e_status is not None:
+        ids.reserve(e2e_status.frame_id, e2e_status.message, f"{src}e2e_status.frame_id")
     out: list[MessageDef] = []
     for var in outputs:
         inputs = []
@@ -508,13 +592,17 @@ def plan(
                 nodes=nodes,
                 titles=titles,
                 n_variables=len(config.variables),
+                e2e=protected.get(name),
             )
         )
+    every = config.status_every * period_ms
+    status_cycle = round(every) if every and abs(every - round(every)) < 1e-9 else None
     if status is not None:
-        every = config.status_every * period_ms
-        status_cycle = round(every) if every and abs(every - round(every)) < 1e-9 else None
         fid = ids.take(status.frame_id, status.message, f"{src}status")
         out.append(status_message(config, fid, nodes=nodes, cycle_ms=status_cycle))
+    if e2e_status is not None:
+        fid = ids.take(e2e_status.frame_id, e2e_status.message, f"{src}e2e_status")
+        out.append(e2e_status_message(config, fid, nodes=nodes, cycle_ms=status_cycle))
     return out
 
 
@@ -559,8 +647,9 @@ def _dbc_id(m: MessageDef) -> int:
 
 def _sg(s: SignalDef) -> str:
     sign = "-" if s.signed else "+"
+    mux = f" {s.mux}" if s.mux else ""
     return (
-        f" SG_ {s.name} : {s.start}|{s.length}@1{sign} ({_num(s.scale)},{_num(s.offset)}) "
+        f" SG_ {s.name}{mux} : {s.start}|{s.length}@1{sign} ({_num(s.scale)},{_num(s.offset)}) "
         f'[{_num(s.minimum)}|{_num(s.maximum)}] "{s.unit}" {",".join(s.receivers)}'
     )
 
@@ -619,6 +708,23 @@ def render(
     parts = ["\n".join(header), "\n\n".join(bo), "", "\n".join(cm), "\n".join(defs + ba)]
     parts += ["\n".join(val), ""]
     return "\n".join(parts)
+
+
+#: the first words of every DBC ``quadvote dbc`` writes (how it knows it may overwrite one)
+MARK = "Generated by quadvote dbc"
+
+
+def render_own(config: GatewayConfig, messages: Sequence[MessageDef], out_stem: str) -> str:
+    """The DBC ``quadvote dbc`` writes for ``config``'s own ``messages`` into ``out_stem``.dbc
+    (``dbc/generate.py`` writes the bench's E2E additions with it too)."""
+    name = re.sub(r"[^A-Za-z0-9_]", "_", out_stem) or "quadvote"
+    return render(
+        messages,
+        db_name=name,
+        comment=f"{MARK} from {Path(config.source).name}: the output, status and Reset frames "
+        f"of {len(config.variables)} voted variable(s).",
+        nodes=[("QUADVOTE", "The quadvote gateway: votes the four lanes of each variable.")],
+    )
 
 
 def summary(m: MessageDef) -> str:

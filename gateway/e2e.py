@@ -248,3 +248,69 @@ class E2EProtector:
         buf = bytearray(data)
         self.protect(buf)
         return bytes(buf)
+
+
+# ----------------------------------------------------------------- the E2E status frame
+
+
+@dataclass(frozen=True)
+class PageField:
+    """One signal of a page of the E2E status frame (``<VAR>_<lane>_<suffix>``)."""
+
+    name: str  # a Reason label for a count, or "state"
+    suffix: str
+    start: int
+    bits: int
+    text: str
+    choices: tuple[tuple[int, str], ...] = ()
+
+
+#: the newest frame's verdict of a lane that never sent a protected frame
+NOT_RECEIVED = 15
+
+#: the E2E status frame: an 8-byte multiplexed message, one page per protected sensor,
+#: page ``4 * variable + lane - 1`` (lane 1..4, variables in config order); the page
+#: number in byte 0 (the multiplexer, ``<prefix>_E2EPage``), then these signals. Counts
+#: are since start and saturate at their maximum (8191); the record keeps the exact ones.
+E2E_PAGE_BITS = 8
+E2E_PAGE_FIELDS: tuple[PageField, ...] = (
+    PageField(
+        "state",
+        "E2EState",
+        8,
+        4,
+        "E2E verdict of the sensor's newest frame.",
+        (
+            (0, "Ok"),
+            (1, "Crc"),
+            (2, "Repeated"),
+            (3, "Jump"),
+            (4, "BadCounter"),
+            (NOT_RECEIVED, "NotReceived"),
+        ),
+    ),
+    PageField("crc", "E2ECrc", 12, 13, "Frames refused for their CRC since start."),
+    PageField(
+        "repeated", "E2ERepeated", 25, 13, "Frames refused for a repeated counter since start."
+    ),
+    PageField("jump", "E2EJump", 38, 13, "Frames refused for a counter jump since start."),
+    PageField(
+        "bad_counter",
+        "E2EBadCounter",
+        51,
+        13,
+        "Frames refused for counter value 15 (profile 1) since start.",
+    ),
+)
+#: variables an 8-bit page number can tell apart
+E2E_MAX_VARIABLES = (1 << E2E_PAGE_BITS) // 4
+
+
+def page_of(variable: int, lane: int) -> int:
+    """The E2E status page of ``lane`` (0..3) of the ``variable``-th variable."""
+    return 4 * variable + lane
+
+
+def page_signal(variable: str, lane: int, field: PageField) -> str:
+    """The name of ``field``'s signal on the page of ``lane`` (0..3) of ``variable``."""
+    return f"{variable}_{lane + 1}_{field.suffix}"

@@ -351,9 +351,9 @@ class Loop:
             stats.latency_s.append(self.clock.now() - newest_in)
             self._latency_mark = newest_in
         if step.status_due:
-            frame = self.stepper.status_frame(self.counters())
-            if frame is not None and bus.send(frame, budget_end):
-                stats.status_frames += 1
+            for frame in self.stepper.status_frames(self.counters()):
+                if bus.send(frame, budget_end):
+                    stats.status_frames += 1
         events = step.result.events
         if events:
             stats.events += len(events)

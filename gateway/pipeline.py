@@ -49,7 +49,7 @@ from cantools.database.can import Database
 
 from gateway import codec
 from gateway.config import E2EConfig, GatewayConfig
-from gateway.dbc import e2e_profile, frame_key, require_valid, uses_e2e
+from gateway.dbc import e2e_profile, find_message, frame_key, require_valid, uses_e2e
 from gateway.e2e import REASONS, E2EChecker, E2EProtector, Reason
 from gateway.errors import ConfigError
 from gateway.reset import LocalAnswer, ResetDecision, ResetGate
@@ -201,6 +201,12 @@ class Pipeline:
         self._routes_protected = any(r.e2e is not None and r.values for r in self._routes.values())
         self._outputs = codec.OutputEncoder(config, db)
         self._status = codec.StatusEncoder(config, db) if config.status is not None else None
+        e2e_status = config.e2e_status
+        self._e2e_status = (
+            codec.E2EStatusEncoder(config, db)
+            if e2e_status is not None and find_message(db, e2e_status.message) is not None
+            else None
+        )
         self._prev_all, self._prev = _initial_output(n)
         self._cur_all = np.empty_like(self._prev_all)
         self._cur_signals = self._cur_all[:, : 4 * len(LANE_EVENTS)]
@@ -646,6 +652,15 @@ class Pipeline:
         frame = self._status.encode(self.status_values(counters))
         self._bus_off_seen = False
         return frame
+
+    def e2e_status_frame(self) -> can.Message | None:
+        """The next page of the E2E status frame (None if the config or DBC has none): the
+        newest verdict and the counts per reason of one protected sensor (docs/e2e.md)."""
+        enc = self._e2e_status
+        if enc is None:
+            return None
+        counts = self.e2e_counts
+        return enc.encode(self.e2e_verdict, counts, counts.any(axis=2))
 
     # -- reload -------------------------------------------------------------------------
     def take_over(self, old: Pipeline) -> None:

@@ -216,9 +216,8 @@ def replay(
                 frame.channel = channel
                 frame.is_rx = False
                 writer.write(frame, t)
-            if step.status_due:
-                status = stepper.status_frame()
-                if status is not None:
+            if step.status_due:  # the status frame and the E2E status frame's next page
+                for status in stepper.status_frames():
                     status.channel = channel
                     status.is_rx = False
                     writer.write(status, t)

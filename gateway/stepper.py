@@ -113,7 +113,7 @@ class Step(NamedTuple):
     t: float  # the time of the step (the frame's time, or the time the deadline was seen)
     on_frames: bool  # True: a frame completed the cycle; False: the deadline passed
     result: StepResult  # output, frames to send, fault events, resets
-    status_due: bool  # the status frame is due after this step (Stepper.status_frame)
+    status_due: bool  # the status frames are due after this step (Stepper.status_frames)
 
 
 @dataclass(frozen=True)
@@ -315,6 +315,12 @@ class Stepper:
         """The status frame after a step (None if the config has none); ``counters``
         default to :meth:`counters` (the live loop adds its own and the bus's)."""
         return self.pipeline.status_frame(self.counters() if counters is None else counters)
+
+    def status_frames(self, counters: Mapping[str, int] | None = None) -> list[can.Message]:
+        """What is due with the status after a step: the status frame and the next page of
+        the E2E status frame, those the config has."""
+        frames = [self.status_frame(counters), self.pipeline.e2e_status_frame()]
+        return [f for f in frames if f is not None]
 
     # -- reload -------------------------------------------------------------------------
     def swap(self, pipeline: Pipeline, settings: LoopSettings) -> Swapped:

@@ -39,7 +39,7 @@ def test_sensor_round_trip(bench) -> None:
     assert [f.arbitration_id for f in frames] == [0x101, 0x102, 0x103, 0x104]
     assert all(not f.is_extended_id and f.dlc == 4 for f in frames)
     d = decode(db.get_message_by_name("AOA_2_Data"), frames[1].data)
-    assert d == {"AOA_2_Value": -3.2, "AOA_2_Valid": 0, "AOA_2_Counter": 0}
+    assert d == {"AOA_2_CRC": 0, "AOA_2_Value": -3.2, "AOA_2_Valid": 0, "AOA_2_Counter": 0}
     p = Pipeline(cfg, db)
     for f in frames:
         p.feed(f, 0.0)

@@ -231,15 +231,20 @@ def test_check_config_refuses_an_unprotected_reset_and_a_misplaced_header(tmp_pa
         "reset: the Reset source QV_Reset is not E2E-protected while inputs are: every Reset "
         "from it would be refused (give it e2e:)"
     ]
-    # the bench DBC's counter is in the high nibble of byte 2, and there is no CRC
+    # the bench DBC's sensors carry the header where AUTOSAR puts it: CRC byte 0, the
+    # counter in the low nibble of byte 1; a counter elsewhere is refused
     data = bench_dict()
     data["reset"] = None
     for var in data["variables"]:
         var["reset"] = None
     data["variables"][0]["e2e"] = {"profile": 1}
     cfg = load_config(write_config(tmp_path, data, "b.yaml"))
+    assert check(cfg, load_config_dbc(cfg)).errors == []
+    data["variables"][0]["sensors"][1]["counter"] = "AOA_2_Valid"
+    cfg = load_config(write_config(tmp_path, data, "b.yaml"))
     found = [str(p) for p in check(cfg, load_config_dbc(cfg)).errors]
-    assert found[0].startswith(
-        "variables[0].e2e: CRC signal 'AOA_1_CRC' is not in message AOA_1_Data"
-    )
+    assert found == [
+        "variables[0].e2e: counter signal AOA_2_Valid must be the 4 low bits of byte 1, the "
+        "byte after the CRC (E2E profile 1)"
+    ]
     assert BENCH_YAML.exists()

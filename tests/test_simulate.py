@@ -83,7 +83,14 @@ def test_paper_frames_carry_the_scenario_through_the_dbc(bench):
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.stem)
 def test_every_shipped_scenario_simulates(path, bench):
-    sim = Simulation(load_scenario(path), *bench)
+    from gateway.simulate.spec import E2E_FAULTS
+
+    spec = load_scenario(path)
+    kinds = {f.kind for v in spec.variables for s in v.sensors for f in s.faults}
+    if kinds & set(E2E_FAULTS):  # the E2E faults need E2E-protected sensors
+        gw = load(ROOT / "config" / "bench-e2e.yaml")
+        bench = (gw.config, gw.db)
+    sim = Simulation(spec, *bench)
     n = sum(1 for _ in itertools.islice(sim.frames(), 4000))
     assert n > 0
     assert load_scenario(path).description

@@ -100,6 +100,11 @@ def run(args: argparse.Namespace) -> int:
     if config.status is not None:
         msg = db.get_message_by_name(config.status.message)
         status = f", status {msg.name} ({format_id(msg)})"
+    es = config.e2e_status
+    if es is not None and (es.explicit or es.message in {m.name for m in db.messages}):
+        msg = db.get_message_by_name(es.message)
+        protected = sum(s.e2e is not None for v in config.variables for s in v.sensors)
+        status += f", E2E status {msg.name} ({format_id(msg)}, {protected} pages)"
     warn = f", {len(report.warnings)} warning(s)" if report.warnings else ""
     print(
         f"{config.source}: OK: {len(config.variables)} variable(s) "

@@ -13,7 +13,10 @@ order of operations for one lane is fixed (docs/replay.md):
    (``stuck`` holds the value of the cycle before it starts, ``drift ... to`` ramps
    from the value at its start);
 4. the frame faults: ``dropout`` (no frame), ``invalid`` (validity bit 0), ``late``
-   (the frame leaves ``delay_s`` after its time).
+   (the frame leaves ``delay_s`` after its time), and for an E2E-protected sensor
+   ``bad_crc`` (the CRC byte inverted) and ``frozen_counter`` (the alive counter of
+   the frame before: a stuck transmitter), written by the same library the gateway
+   checks with (:class:`gateway.codec.InputEncoder`).
 
 Random draws (``noise``, and ``probability`` below 1) come from numpy generators
 seeded by (scenario seed, variable, lane, fault, chunk): the same seed, the same
@@ -36,6 +39,7 @@ import numpy as np
 
 from gateway.errors import ConfigError, InputError
 from gateway.simulate.spec import (
+    E2E_FAULTS,
     FRAME_FAULTS,
     FaultSpec,
     ScenarioSpec,
@@ -46,6 +50,8 @@ from gateway.simulate.spec import (
 
 #: cycles computed at once
 CHUNK = 1000
+#: the E2E fault of a lane's frame by code (0: none)
+_E2E_NAMES = ("", *E2E_FAULTS)
 
 
 @dataclass(frozen=True)
@@ -146,6 +152,7 @@ class Simulation:
             for sig in [var.truth] + [s.value for s in var.sensors if s.value is not None]:
                 if sig.kind == "csv":
                     _Csv.load(spec, sig)
+            _check_e2e_faults(spec, var, config)
 
     # -- values ---------------------------------------------------------------------
     def _signal(self, sig: SignalSpec, k: np.ndarray) -> np.ndarray:
@@ -217,11 +224,13 @@ class Simulation:
 
     def _frame_faults(
         self, v: int, lane: int, k: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(sent, valid, delay_s) of a lane at cycles ``k``."""
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(sent, valid, delay_s, E2E fault: index into ("",) + E2E_FAULTS) of a lane at
+        cycles ``k``."""
         sent = np.ones(k.shape, dtype=bool)
         valid = np.ones(k.shape, dtype=bool)
         delay = np.zeros(k.shape)
+        e2e = np.zeros(k.shape, dtype=np.int8)
         for f in self.variables[v].sensors[lane].faults:
             if f.kind not in FRAME_FAULTS:
                 continue
@@ -234,9 +243,11 @@ class Simulation:
                 sent &= ~m
             elif f.kind == "invalid":
                 valid &= ~m
+            elif f.kind in E2E_FAULTS:
+                e2e[m] = E2E_FAULTS.index(f.kind) + 1
             else:
                 delay = np.where(m, np.maximum(delay, f.args["delay_s"]), delay)
-        return sent, valid, delay
+        return sent, valid, delay, e2e
 
     def _active(self, v: int, lane: int, k0: int, k1: int) -> list[list[str]]:
         """The fault kinds active on a lane, per cycle of [k0, k1)."""
@@ -268,9 +279,10 @@ class Simulation:
                 sent = np.stack([f[0] for f in ff], axis=1)
                 valid = np.stack([f[1] for f in ff], axis=1)
                 delay = np.stack([f[2] for f in ff], axis=1)
+                e2e = np.stack([f[3] for f in ff], axis=1)
                 truth = self._signal(var.truth, k)
                 active = [self._active(v, i, c0, c1) for i in range(4)]
-                per_var.append((x, sent, valid, delay, truth, active))
+                per_var.append((x, sent, valid, delay, e2e, truth, active))
             for j in range(c1 - c0):
                 kk = c0 + j
                 tk = kk / self.rate_hz
@@ -278,10 +290,13 @@ class Simulation:
                 frames: list[tuple[can.Message, float]] = []
                 rows: list[TruthRow] = []
                 for v, var in enumerate(self.variables):
-                    x, sent, valid, delay, truth, active = per_var[v]
+                    x, sent, valid, delay, e2e, truth, active = per_var[v]
                     xs = x[j].tolist()
+                    faults = [_E2E_NAMES[c] for c in e2e[j].tolist()] if e2e[j].any() else None
                     try:
-                        encoded = encoder.encode(self._var_index[v], xs, valid[j].tolist())
+                        encoded = encoder.encode(
+                            self._var_index[v], xs, valid[j].tolist(), e2e_faults=faults
+                        )
                     except InputError as exc:
                         raise InputError(f"{spec.source}: t={tk:.3f} s: {exc}") from None
                     # the lanes whose value or validity each frame carries (lanes may share
@@ -352,6 +367,23 @@ class Simulation:
             "end_cycle": k1,
             "args": args,
         }
+
+
+def _check_e2e_faults(spec: ScenarioSpec, var: VariableSpec, config: Any) -> None:
+    """``bad_crc`` needs a sensor with a CRC (E2E profile 1 or 2), ``frozen_counter`` one
+    whose frames the gateway checks (any E2E profile)."""
+    sensors = config.variable(var.name).sensors
+    for sensor in var.sensors:
+        protection = sensors[sensor.lane].e2e
+        for f in sensor.faults:
+            if f.kind not in E2E_FAULTS:
+                continue
+            if protection is None or (f.kind == "bad_crc" and protection.profile == 0):
+                what = "a CRC (e2e profile 1 or 2)" if f.kind == "bad_crc" else "e2e"
+                raise ConfigError(
+                    f"{spec.source}: {f.key}: {f.kind} needs a sensor with {what}; "
+                    f"{var.name} lane {sensor.lane + 1} of {config.source} has none"
+                )
 
 
 #: the columns of the ground-truth CSV (docs/replay.md)

@@ -62,13 +62,17 @@ SENSOR_FAULTS: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
     "dropout": ((), {"probability": 1.0}),
     "invalid": ((), {"probability": 1.0}),
     "late": (("delay_s",), {"probability": 1.0}),
+    "bad_crc": ((), {"probability": 1.0}),
+    "frozen_counter": ((), {"probability": 1.0}),
 }
 #: faults of a whole variable
 VARIABLE_FAULTS: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
     "split": (("separation",), {"pairs": [[1, 2], [3, 4]]}),
 }
-#: kinds whose values are frames not sent, validity bits, or times (not the value)
-FRAME_FAULTS = frozenset({"dropout", "invalid", "late"})
+#: kinds whose values are frames not sent, validity bits, times or E2E headers (not the value)
+FRAME_FAULTS = frozenset({"dropout", "invalid", "late", "bad_crc", "frozen_counter"})
+#: the frame faults of an E2E-protected sensor's header (gateway.codec.InputEncoder)
+E2E_FAULTS = ("bad_crc", "frozen_counter")
 
 
 @dataclass(frozen=True)

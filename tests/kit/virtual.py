@@ -47,6 +47,7 @@ class VirtualGateway(Built):
         self.steps: list[Step] = []
         self.sent: list[can.Message] = []  # what the gateway sent: outputs and status frames
         self.status_frames: list[can.Message] = []
+        self.e2e_pages: list[can.Message] = []  # the E2E status frames sent
 
     @property
     def pipeline(self) -> Pipeline:
@@ -107,6 +108,10 @@ class VirtualGateway(Built):
                 if frame is not None:
                     self.status_frames.append(frame)
                     self.sent.append(frame)
+                page = self.pipeline.e2e_status_frame()
+                if page is not None:  # the E2E status frame's next page
+                    self.e2e_pages.append(page)
+                    self.sent.append(page)
         self.steps.extend(steps)
         return steps
 
