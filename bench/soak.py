@@ -16,6 +16,8 @@ object, plus, in a schedule that repeats every 60 s of bus time:
 - faults: a lane off by a large offset (miscompare declared), a lane out of
   range, a lane silent (timeout), a lane frozen (same value, validity kept);
 - a Reset pulse (0 -> 1 -> 0) of each variable once per cycle of the schedule;
+- a local Reset request (``quadvote reset``'s, put in the stepping core's inbox as
+  the socket's thread puts it) every 45 s of bus time, all variables;
 - foreign traffic: frames of ids the gateway does not read (about one per cycle);
 - bad frames: the gateway's ids with a wrong length, remote frames and error
   frames (about one in fifty cycles each).
@@ -28,12 +30,14 @@ It reports:
 - missed cycles: the stepping core's slots against its steps; every slot has
   exactly one step, so ``slots - steps`` and ``missed_deadlines`` must be 0;
 - the record: every fault event the pipeline produced must be a row of the
-  record once the writer has closed (counted by kind), none dropped or failed.
+  record once the writer has closed (counted by kind), none dropped or failed;
+- the local Reset requests: every one answered at a step.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import sqlite3
 import sys
@@ -50,6 +54,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 CYCLE_S = 60.0  # the fault schedule repeats every minute of bus time
+LOCAL_RESET_S = 45.0  # a local Reset request this often (bus time)
 FOREIGN_IDS = (0x050, 0x123, 0x3A0, 0x5FF, 0x7DF)
 
 
@@ -198,6 +203,7 @@ def main() -> int:
 
     from gateway.clock import Clock
     from gateway.pipeline import FaultEvent
+    from gateway.reset import LocalRequest, Peer, ResetInbox
 
     tmp = Path(tempfile.mkdtemp(prefix="quadvote-soak-"))
     record = tmp / "soak.sqlite"
@@ -207,6 +213,10 @@ def main() -> int:
     clock.now = lambda: virtual_now[0]  # the record's wall times follow the bus time
     writer = gw.open_record(clock)
     stepper = gw.stepper(0.0)
+    stepper.resets = inbox = ResetInbox()
+    peer = Peer(os.getpid(), os.getuid(), os.getgid(), "soak")
+    waiting: list[LocalRequest] = []
+    local: Counter[str] = Counter()
     traffic = Traffic(gw)
     channel = gw.config.bus.channel
     sender = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
@@ -222,6 +232,14 @@ def main() -> int:
     frame_spacing = period / 40  # the cycle's frames within its first quarter
 
     def handle(step: Any) -> None:
+        if waiting and waiting[0].answered.is_set():
+            for req in waiting:
+                answer = req.answer
+                assert answer is not None and not answer.error, answer
+                local["answered"] += 1
+                local["applied"] += sum(ok for _, ok, _ in answer.decisions)
+                local["refused"] += sum(not ok for _, ok, _ in answer.decisions)
+            waiting.clear()
         events: list[FaultEvent] = step.result.events
         if events:
             for e in events:
@@ -246,6 +264,11 @@ def main() -> int:
                     handle(step)
                 sent += 1
             k += 1
+            if k % round(LOCAL_RESET_S / period) == 0:
+                request = LocalRequest(None, peer)
+                inbox.put(request)
+                waiting.append(request)
+                local["asked"] += 1
             if warm is None and sent >= warm_at:
                 tracemalloc.start(1)
                 warm = {
@@ -328,6 +351,11 @@ def main() -> int:
             f"  writer: {wstats.written:,} entries written, {wstats.dropped} dropped, "
             f"{wstats.errors} errors, {wstats.retries} retries"
         )
+    print(
+        f"local Resets: {local['asked']} asked, {local['answered']} answered "
+        f"({local['applied']} variables reset, {local['refused']} refused)"
+    )
+    answered = local["answered"] == local["asked"] - len(waiting)
     flat = growth < 1024 * 1024 and (rss_end - warm["rss"]) < 8 * 1024
     missed = st.slots - st.steps + st.missed_deadlines
     print()
@@ -335,7 +363,7 @@ def main() -> int:
         f"memory flat: {'yes' if flat else 'NO'}; missed cycles: {missed}; "
         f"every fault event recorded: {'yes' if ok else 'NO'}"
     )
-    return 0 if flat and ok and missed == 0 and pst.frames == sent else 1
+    return 0 if flat and ok and answered and missed == 0 and pst.frames == sent else 1
 
 
 if __name__ == "__main__":

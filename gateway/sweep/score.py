@@ -63,6 +63,9 @@ DETECTED_BY: dict[str, tuple[str, ...]] = {
     "dropout": ("flagged",),
     "invalid": ("flagged",),
     "late": ("flagged",),
+    # frames refused by their E2E check are input validity 0: the flagged-fault window
+    "bad_crc": ("flagged",),
+    "frozen_counter": ("flagged",),
     # the whole variable
     "split": ("split",),
 }
