@@ -254,22 +254,14 @@ def mux_chain(message: Message, sig: Signal) -> list[tuple[str, frozenset[int]]]
     return out
 
 
-def _byte_of(sig: Signal) -> int | None:
-    """The byte an 8-bit signal fills exactly (either byte order), else None."""
-    if sig.length != 8:
+def _byte_of(sig: Signal, length: int = 8) -> int | None:
+    """The byte whose low ``length`` bits the signal is exactly (either byte order), else
+    None: an 8-bit signal filling a byte, or a 4-bit one its low nibble."""
+    if sig.length != length:
         return None
-    if sig.byte_order == "little_endian":
-        return sig.start // 8 if sig.start % 8 == 0 else None
-    return sig.start // 8 if sig.start % 8 == 7 else None
-
-
-def _low_nibble_of(sig: Signal) -> int | None:
-    """The byte whose low nibble a 4-bit signal is (either byte order), else None."""
-    if sig.length != 4:
-        return None
-    if sig.byte_order == "little_endian":
-        return sig.start // 8 if sig.start % 8 == 0 else None
-    return sig.start // 8 if sig.start % 8 == 3 else None
+    # the start bit is the LSB (Intel) or the MSB (Motorola) of the signal
+    start_bit = 0 if sig.byte_order == "little_endian" else length - 1
+    return sig.start // 8 if sig.start % 8 == start_bit else None
 
 
 def e2e_profile(spec: E2EConfig, msg: Message) -> tuple[E2EProfile | None, list[tuple[str, str]]]:
@@ -320,7 +312,7 @@ def e2e_profile(spec: E2EConfig, msg: Message) -> tuple[E2EProfile | None, list[
                 )
             )
             return None, problems
-        if _low_nibble_of(counter) != offset + 1:
+        if _byte_of(counter, 4) != offset + 1:
             problems.append(
                 (
                     spec.key,

@@ -78,9 +78,8 @@ def test_wait_wakes_on_frame_and_drains_all() -> None:
     gw.shutdown()
 
 
-def test_filters_apply() -> None:
-    ch = channel()
-    gw = GatewayBus.open(BusConfig("virtual", ch), [{"can_id": 0x200, "can_mask": 0x7FF}])
+def assert_only_0x200_passes(gw: GatewayBus, ch: str) -> None:
+    """Frames 0x100 and 0x200 sent on ``ch``: the gateway (filtered to 0x200) gets 0x200 only."""
     tx = vbus(ch)
     tx.send(can.Message(arbitration_id=0x100, data=[1], is_extended_id=False))
     tx.send(can.Message(arbitration_id=0x200, data=[2], is_extended_id=False))
@@ -91,6 +90,12 @@ def test_filters_apply() -> None:
     assert [m.arbitration_id for m, _ in out] == [0x200]
     tx.shutdown()
     gw.shutdown()
+
+
+def test_filters_apply() -> None:
+    ch = channel()
+    gw = GatewayBus.open(BusConfig("virtual", ch), [{"can_id": 0x200, "can_mask": 0x7FF}])
+    assert_only_0x200_passes(gw, ch)
 
 
 def test_send_retries_then_drops_on_full_queue_without_raising() -> None:
@@ -230,16 +235,7 @@ def test_filters_set_during_an_outage_apply_to_the_reopened_bus() -> None:
     link.up = True
     time.sleep(0.01)
     assert gw.maybe_reconnect()
-    tx = vbus(link.ch)
-    tx.send(msg(0x100))
-    tx.send(msg(0x200))
-    out: list[tuple[can.Message, float]] = []
-    deadline = time.monotonic() + 0.2
-    while time.monotonic() < deadline:
-        gw.wait(deadline, sink(out))
-    assert [m.arbitration_id for m, _ in out] == [0x200]
-    tx.shutdown()
-    gw.shutdown()
+    assert_only_0x200_passes(gw, link.ch)
 
 
 def test_resume_bound_must_be_positive() -> None:

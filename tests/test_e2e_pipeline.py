@@ -26,7 +26,7 @@ E2E_DBC = ROOT / "tests" / "fixtures" / "e2e.dbc"
 GOOD = [3.4, 3.2, 3.0, 2.9]
 
 
-def e2e_config(tmp_path: Path, **edits: Any) -> Any:
+def e2e_dict() -> dict[str, Any]:
     """One variable, AOA, on tests/fixtures/e2e.dbc: sensors, Reset and output protected."""
     data = bench_dict()
     aoa = data["variables"][0]
@@ -39,6 +39,12 @@ def e2e_config(tmp_path: Path, **edits: Any) -> Any:
         status=None,
         reset={"message": "QV_Reset", "signal": "QV_ResetAll", "e2e": {"profile": 1}},
     )
+    return data
+
+
+def e2e_config(tmp_path: Path, **edits: Any) -> Any:
+    """:func:`e2e_dict` with ``edits``, written and loaded."""
+    data = e2e_dict()
     data.update(edits)
     return load_config(write_config(tmp_path, data))
 
@@ -198,17 +204,7 @@ def test_a_frozen_bench_sensor_is_seen_by_its_alive_counter(tmp_path: Path) -> N
     ],
 )
 def test_e2e_config_errors(tmp_path: Path, edit: Any, pattern: str | None) -> None:
-    data = bench_dict()
-    aoa = data["variables"][0]
-    aoa["e2e"] = {"profile": 1}
-    aoa["output"] = {"message": "AOA_Vote", "e2e": {"profile": 1}}
-    aoa.pop("reset", None)
-    data.update(
-        dbc=str(E2E_DBC),
-        variables=[aoa],
-        status=None,
-        reset={"message": "QV_Reset", "signal": "QV_ResetAll", "e2e": {"profile": 1}},
-    )
+    data = e2e_dict()
     edit(data)
     path = write_config(tmp_path, data)
     if pattern is None:

@@ -7,26 +7,32 @@ import math
 from collections.abc import Callable
 
 
-def seconds(text: str) -> float:
-    """A time of 0 s or more (``--start``, ``--stop``, ``--window``)."""
+def _number(text: str, of_seconds: bool, positive: bool) -> float:
+    """A finite number (of seconds), above 0 or at least 0: one wording for all of them."""
+    unit = " of seconds" if of_seconds else ""
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds (got {text!r})") from None
-    if not (value >= 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"must be 0 or more seconds (got {text!r})")
+        raise argparse.ArgumentTypeError(f"must be a number{unit} (got {text!r})") from None
+    if not math.isfinite(value) or value < 0 or (positive and value == 0):
+        wanted = f"a positive number{unit}" if positive else "0 or more" + unit.replace(" of", "")
+        raise argparse.ArgumentTypeError(f"must be {wanted} (got {text!r})")
     return value
+
+
+def seconds(text: str) -> float:
+    """A time of 0 s or more (``--start``, ``--stop``, ``--window``)."""
+    return _number(text, of_seconds=True, positive=False)
 
 
 def positive_seconds(text: str) -> float:
     """A time of more than 0 s (``run --duration``, ``reset --timeout``)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds (got {text!r})") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds (got {text!r})")
-    return value
+    return _number(text, of_seconds=True, positive=True)
+
+
+def positive(text: str) -> float:
+    """A number above 0 (``play --speed``)."""
+    return _number(text, of_seconds=False, positive=True)
 
 
 def whole(minimum: int) -> Callable[[str], int]:

@@ -12,6 +12,8 @@ import math
 import signal
 import sys
 
+from gateway.cli.argtypes import positive, positive_seconds
+
 HELP = "play a recorded log onto a CAN bus at its recorded pace (like canplayer)"
 
 
@@ -27,27 +29,20 @@ def _loops(text: str) -> float:
     return float(n)
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number (got {text!r})") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"must be a positive number (got {text!r})")
-    return value
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("logs", nargs="+", metavar="LOG", help="log file(s), played in time order")
     parser.add_argument("--interface", required=True, help="python-can interface, e.g. socketcan")
     parser.add_argument("--channel", required=True, help="bus channel, e.g. vcan0")
     parser.add_argument("--loop", type=_loops, default=1.0, metavar="N|inf", help="repeat N times")
     parser.add_argument(
-        "--speed", type=_positive, default=1.0, metavar="X", help="X times the recorded pace"
+        "--speed", type=positive, default=1.0, metavar="X", help="X times the recorded pace"
     )
     parser.add_argument("--log-channel", metavar="C", help="play only this channel of the log")
     parser.add_argument(
-        "--max-gap", type=_positive, metavar="S", help="shorten pauses in the log to S seconds"
+        "--max-gap",
+        type=positive_seconds,
+        metavar="S",
+        help="shorten pauses in the log to S seconds",
     )
     parser.add_argument("--fd", action="store_true", help="open the bus for CAN FD frames")
 
