@@ -434,8 +434,8 @@ class Loop:
         self._switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(min(self._switch_interval, RELOAD_SWITCH_INTERVAL_S))
         # and no garbage collection meanwhile: the parse allocates enough to set one
-        # off, and a collection holds the GIL for its whole length (measured on the
-        # vcan bench's emulated CPU: a 0.65 s gap in the output frames); the loop's own
+        # off, and a collection holds the GIL for its whole length (a gap in the output
+        # frames on a slow CPU: docs/benchmarks.md); the loop's own
         # garbage is freed by reference counts, and the swap freezes what survives
         self._gc_enabled = gc.isenabled()
         gc.disable()

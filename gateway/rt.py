@@ -102,10 +102,8 @@ def set_timer_slack(ns: int = 1) -> bool:
 def limit_cpu_latency(us: int, result: RtResult, path: str = CPU_DMA_LATENCY) -> None:
     """Hold a PM QoS request: CPUs idle in states that wake within ``us`` microseconds.
 
-    Why: a CPU that halts between cycles pays on every wake-up. Measured on this
-    project's KVM guest (haltpoll cpuidle): one voter step after a 10 ms sleep
-    takes 216 µs p50 with the CPU halting and 104 µs held at 0, against 73 µs
-    back to back. This is what cyclictest does by default; the price is a CPU
+    Why: a CPU that halts between cycles pays for the wake-up on every cycle
+    (docs/benchmarks.md has the figures). This is what cyclictest does by default; the price is a CPU
     that polls instead of sleeping while idle. The request lasts while the file is
     open, i.e. until the process exits.
     """

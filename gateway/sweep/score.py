@@ -79,7 +79,7 @@ CHUNK = 128
 
 def chunk_for(lanes: int) -> int:
     """Steps per measurement: the held indications of a chunk stay near 2 MB, in cache
-    (measured: at 4096 lanes a chunk of 16 costs a sixth of one of 128)."""
+    (docs/benchmarks.md, Sweep)."""
     return max(16, min(CHUNK, 2**16 // max(1, lanes)))
 
 
