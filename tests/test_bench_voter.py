@@ -9,9 +9,8 @@ from __future__ import annotations
 import hashlib
 import subprocess
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from kit.paths import ROOT
 
 
 def test_bench_voter_runs_and_names_what_it_measured():

@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from voterkit import ROOT
+from kit.paths import ROOT
 
 from gateway.cli import main
 from gateway.csvio import OUTPUT_COLUMNS, read_inputs
@@ -223,6 +223,12 @@ def test_output_to_a_directory_leaves_no_stray_file(tmp_path, capsys):
 
 
 def test_vote_streams_memory_does_not_grow_with_the_rows(tmp_path):
+    """5 000 more rows cost no more memory: a vote that held them would need about 1 MB.
+
+    Peaks are taken after a warm-up run (imports, caches) and a collection, so that
+    what the first call loads once, or garbage a collection happens to leave, is not
+    counted against either size."""
+    import gc
     import tracemalloc
 
     def peak(n: int) -> int:
@@ -231,11 +237,13 @@ def test_vote_streams_memory_does_not_grow_with_the_rows(tmp_path):
             f.write("t,s1,s2,s3,s4\n")
             for k in range(n):
                 f.write(f"{k / 100:.2f},3.4,3.2,3.0,2.9\n")
+        gc.collect()
         tracemalloc.start()
         assert main(["vote", "-p", PARAMS, str(src), "-o", str(tmp_path / "o.csv")]) == 0
         _, top = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         return top
 
-    small, large = peak(500), peak(5000)
-    assert large < small * 1.2 + 64 * 1024, (small, large)
+    peak(100)
+    small, large = peak(1000), peak(6000)
+    assert large - small < 192 * 1024, (small, large)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from voterkit import constant, drive, params
+from kit.voter import constant, drive, params
 
 from gateway.voter import VoterBank
 from gateway.voter.sort4 import NETWORK_MIN_LANES, sort4

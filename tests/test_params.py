@@ -6,7 +6,8 @@ import dataclasses
 import math
 
 import pytest
-from voterkit import ROOT, mapping, params
+from kit.paths import ROOT
+from kit.voter import mapping, params
 
 from gateway.errors import ParamsError, QuadvoteError
 from gateway.paramfile import load_params, params_from_mapping

@@ -69,7 +69,7 @@ def test_outputs_always_finite(case):
 )
 @pytest.mark.req("R-2.1-2", "R-D-11")
 def test_finite_for_any_input_at_all(rows):
-    from voterkit import params
+    from kit.voter import params
 
     bank = VoterBank(params())
     for k, (x, v, r) in enumerate(rows):

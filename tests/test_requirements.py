@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 import pytest
-from voterkit import constant, drive, mapping, params
+from kit.voter import constant, drive, mapping, params
 
 from gateway.errors import ParamsError
 from gateway.paramfile import params_from_mapping

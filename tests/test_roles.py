@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import ast
 import dataclasses
-from pathlib import Path
+
+from kit.paths import ROOT
 
 from gateway import codec
 from gateway.config import load_config
@@ -20,8 +21,6 @@ from gateway.voter.roles import (
     columns,
     describe,
 )
-
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_voter_roles_are_the_voter_output_fields_in_order() -> None:

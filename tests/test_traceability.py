@@ -15,9 +15,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from kit.paths import ROOT
 from kit.trace import REQUIREMENTS, load_requirements, render
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _markers_in(path: Path) -> dict[str, list[str]]:

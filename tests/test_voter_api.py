@@ -11,15 +11,14 @@ import ast
 import math
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from voterkit import params
+from kit.paths import ROOT
+from kit.voter import params
 
 from gateway.voter import VoterBank
 
-ROOT = Path(__file__).resolve().parents[1]
 BASE = [3.4, 3.2, 3.0, 2.9]
 OK = [True] * 4
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from voterkit import constant, drive, params
+from kit.voter import constant, drive, params
 
 from gateway.voter import BankState, VoterBank
 from gateway.voter.window import SlidingCount

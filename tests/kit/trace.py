@@ -24,7 +24,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from kit.paths import ROOT
+
 REQUIREMENTS = ROOT / "docs" / "requirements.md"
 TRACEABILITY = ROOT / "docs" / "traceability.md"
 

@@ -8,10 +8,10 @@ from typing import Any
 
 import numpy as np
 import yaml
-from kit import ROOT
 
 from gateway.paramfile import params_from_mapping
 from gateway.voter import Params, VoterBank, VoterOutput
+from kit.paths import ROOT
 
 PAPER = yaml.safe_load((ROOT / "config" / "params" / "paper.yaml").read_text())
 
