@@ -103,9 +103,9 @@ def limit_cpu_latency(us: int, result: RtResult, path: str = CPU_DMA_LATENCY) ->
     """Hold a PM QoS request: CPUs idle in states that wake within ``us`` microseconds.
 
     Why: a CPU that halts between cycles pays for the wake-up on every cycle
-    (docs/benchmarks.md has the figures). This is what cyclictest does by default; the price is a CPU
-    that polls instead of sleeping while idle. The request lasts while the file is
-    open, i.e. until the process exits.
+    (docs/benchmarks.md has the figures). This is what cyclictest does by default;
+    the price is a CPU that polls instead of sleeping while idle. The request lasts
+    while the file is open, i.e. until the process exits.
     """
     global _dma_latency_fd
     try:
