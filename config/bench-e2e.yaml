@@ -21,7 +21,9 @@ bus:
 rate_hz: 100
 mode: timer
 record: bench-e2e.db
-status: {message: QV_Status, frame_id: 0x3F0}
+status:                     # the heartbeat and the health frame, as config/bench.yaml
+  - {message: QV_Status, frame_id: 0x3F0}
+  - {message: QV_Health, frame_id: 0x3F2}
 e2e_status: {message: QV_E2EStatus, frame_id: 0x3F1}
 reset:
   message: QV_ResetE2E

@@ -22,8 +22,10 @@ realtime:
   cpu_dma_latency_us: null  # 0: CPUs never halt between cycles (lowest latency; needs root)
   freeze_gc: true           # no full garbage collections in the loop (docs/config.md)
 record: bench.db            # maintenance record (SQLite, WAL)
-status: {message: QV_Status, frame_id: 0x3F0}
-status_every: 1             # the status frame every N cycles (0: never)
+status:                     # the heartbeat, then the health frame (docs/config.md)
+  - {message: QV_Status, frame_id: 0x3F0}
+  - {message: QV_Health, frame_id: 0x3F2}   # shed frames, outages, record drops ...
+status_every: 1             # the status frames every N cycles (0: never)
 late_threshold_s: null      # default: a tenth of the period
 reset:
   message: QV_Reset

@@ -28,7 +28,13 @@ from cantools.database.can import Database, Message, Signal
 
 from gateway import _fastpath
 from gateway._fastpath import PackPlan, VectorPacker
-from gateway.config import WRAPPING_STATUS, E2EConfig, GatewayConfig, VariableConfig
+from gateway.config import (
+    WRAPPING_STATUS,
+    E2EConfig,
+    GatewayConfig,
+    StatusConfig,
+    VariableConfig,
+)
 from gateway.dbc import (
     e2e_profile,
     find_signal,
@@ -297,14 +303,18 @@ class OutputEncoder:
 
 
 class StatusEncoder:
-    """The gateway status frame: counters saturate at their signal's maximum, the cycle wraps."""
+    """A gateway status frame (default: the heartbeat, ``config.status``; or ``status``, the
+    health frame): counters saturate at their signal's maximum, the cycle wraps."""
 
-    def __init__(self, config: GatewayConfig, db: Database) -> None:
-        assert config.status is not None
-        self.message = db.get_message_by_name(config.status.message)
+    def __init__(
+        self, config: GatewayConfig, db: Database, status: StatusConfig | None = None
+    ) -> None:
+        st = status if status is not None else config.status
+        assert st is not None
+        self.message = db.get_message_by_name(st.message)
         self.fields: list[tuple[str, str, int, int, bool]] = []
         used: set[str] = set()
-        for spec in config.status.signals:
+        for spec in st.signals:
             sig = find_signal(self.message, spec.name)
             if sig is None:
                 continue

@@ -148,6 +148,8 @@ STATUS_ROLES: tuple[StatusRole, ...] = (
         generated=False,
     ),
 )
+#: a config may put the status roles in one message or two (the heartbeat, the health frame)
+MAX_STATUS_MESSAGES = 2
 #: status roles whose value wraps modulo the signal's range (the others saturate)
 WRAPPING_STATUS = frozenset(r.name for r in STATUS_ROLES if r.wraps)
 
@@ -286,9 +288,11 @@ class OutputConfig:
 class StatusConfig:
     message: str
     signals: tuple[OutputSignal, ...]  # role in STATUS_ROLES, lane None
-    key: str
+    key: str  # "status", or "status[i]" when the config lists them
     frame_id: int | None = None
     prefix: str = "QV"
+    #: the roles ``quadvote dbc`` gives a signal of this message when it generates it
+    generated: frozenset[str] = frozenset(r.name for r in STATUS_ROLES if r.generated)
 
 
 @dataclass(frozen=True)
@@ -328,18 +332,26 @@ class GatewayConfig:
     mode: str
     realtime: RealtimeConfig
     record: Path | None
-    status: StatusConfig | None
-    status_every: int  # the status frame every N cycles, 0: never
+    status: StatusConfig | None  # the status (heartbeat) message
+    status_every: int  # the status frames every N cycles, 0: never
     late_threshold_s: float | None  # a late cycle wakes later than this; None: period / 10
     reset: tuple[SignalRef, ...]
     variables: tuple[VariableConfig, ...]
     # gateway.reset: edges, rate limit, inhibit conditions, the local source
     reset_policy: ResetPolicy = dataclasses.field(default_factory=ResetPolicy)
     e2e_status: E2EStatusConfig | None = None  # the E2E status frame (pages per sensor)
+    #: the second status message (the health frame: the counters the heartbeat has no
+    #: room for), sent with the status frame
+    health: StatusConfig | None = None
 
     @property
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
+
+    @property
+    def status_messages(self) -> tuple[StatusConfig, ...]:
+        """The status messages, in the config's order: the heartbeat, then the health frame."""
+        return tuple(st for st in (self.status, self.health) if st is not None)
 
     def variable(self, name: str) -> VariableConfig:
         for var in self.variables:
@@ -385,7 +397,8 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
     mode = top.string("mode", "timer", choices=MODES)
     realtime = _realtime(top)
     record = _optional_path(top, "record", base)
-    status = _status(top)
+    statuses = _status(top)
+    status = statuses[0] if statuses else None
     status_every = top.integer("status_every", 1, ge=0, le=1_000_000)
     late = None
     if top.raw("late_threshold_s", None) is not None:
@@ -427,6 +440,7 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
         variables=tuple(variables),
         reset_policy=reset_policy,
         e2e_status=e2e_status,
+        health=statuses[1] if len(statuses) > 1 else None,
     )
 
 
@@ -658,27 +672,81 @@ def _reset_sources(s: Section, key: str, default: tuple[SignalRef, ...]) -> tupl
     return (_reset_ref(s.section(key)),)
 
 
-def _status(top: Section) -> StatusConfig | None:
+def _status(top: Section) -> tuple[StatusConfig, ...]:
+    """``status``: one status message (a name or ``{message, prefix, frame_id, signals}``),
+    or a list of one or two such: the heartbeat, then the health frame.
+
+    Every role of :data:`STATUS_ROLES` is on at most one signal. A role a message's
+    ``signals`` names is on that message; a role no message names is on its home: the
+    heartbeat for the heartbeat roles (``generated``), the second message for the rest
+    (the first when there is only one); ``null`` switches it off there.
+    """
     value = top.raw("status", None)
     if value is None:
-        return None
-    if isinstance(value, str):
-        value = {"message": value}
-    s = Section(value, "status", top.source)
-    message = _name(s, "message")
-    prefix = _name(s, "prefix", "QV")
-    names = s.section("signals", {})
-    signals = []
-    for role in STATUS_ROLES:
-        key, explicit = role.name, names.has(role.name)
-        if explicit and names.raw(key) is None:
-            continue
-        name = _name(names, key) if explicit else f"{prefix}_{role.suffix}"
-        signals.append(OutputSignal(key, None, name, False, explicit, names.key_path(key)))
-    names.done()
-    frame_id = _frame_id(s)
-    s.done()
-    return StatusConfig(message, tuple(signals), "status", frame_id, prefix)
+        return ()
+    if isinstance(value, list):
+        if not 1 <= len(value) <= MAX_STATUS_MESSAGES:
+            raise top.fail(
+                "status", "must list one or two status messages (the heartbeat, then health)",
+                value,
+            )  # fmt: skip
+        items = [(v, f"status[{i}]") for i, v in enumerate(value)]
+    else:
+        items = [(value, "status")]
+    parsed = []  # (section, message, prefix, frame_id, signals section, explicit names)
+    named: dict[str, str] = {}  # role -> the key that put it on a signal
+    for raw, key in items:
+        s = Section({"message": raw} if isinstance(raw, str) else raw, key, top.source)
+        message = _name(s, "message")
+        prefix = _name(s, "prefix", "QV")
+        names = s.section("signals", {})
+        explicit: dict[str, str | None] = {}
+        for role in STATUS_ROLES:
+            if not names.has(role.name):
+                continue
+            name = None if names.raw(role.name) is None else _name(names, role.name)
+            explicit[role.name] = name
+            if name is not None:
+                where = names.key_path(role.name)
+                if role.name in named:
+                    raise names.fail(
+                        role.name,
+                        f"{role.name} is already on a signal ({named[role.name]}): "
+                        "a status role goes on one signal",
+                        name,
+                    )
+                named[role.name] = where
+        names.done()
+        frame_id = _frame_id(s)
+        s.done()
+        for earlier in parsed:
+            if earlier[1] == message:
+                raise s.fail("message", f"is also {earlier[0].path}.message", message)
+        parsed.append((s, message, prefix, frame_id, names, explicit))
+    out = []
+    for i, (s, message, prefix, frame_id, names, explicit) in enumerate(parsed):
+        signals, generated = [], set()
+        for role in STATUS_ROLES:
+            home = 0 if role.generated or len(parsed) == 1 else 1
+            if role.name in explicit:
+                name = explicit[role.name]
+                if name is None:
+                    continue
+                generated.add(role.name)
+                signals.append(
+                    OutputSignal(role.name, None, name, False, True, names.key_path(role.name))
+                )
+            elif i == home and role.name not in named:
+                if role.generated or i > 0:
+                    generated.add(role.name)
+                name = f"{prefix}_{role.suffix}"
+                signals.append(
+                    OutputSignal(role.name, None, name, False, False, names.key_path(role.name))
+                )
+        out.append(
+            StatusConfig(message, tuple(signals), s.path, frame_id, prefix, frozenset(generated))
+        )
+    return tuple(out)
 
 
 def _e2e_status(

@@ -44,6 +44,7 @@ from gateway.config import (
     OutputSignal,
     SensorConfig,
     SignalRef,
+    StatusConfig,
     VariableConfig,
 )
 from gateway.e2e import E2E_PAGE_FIELDS, E2EProfile, page_of, page_signal
@@ -794,10 +795,11 @@ class _Checker:
 
     # -- status ----------------------------------------------------------------------
     def status_checks(self) -> None:
-        """The status message: at least one status signal, each an unsigned integer."""
-        st = self.config.status
-        if st is None:
-            return
+        """The status messages: at least one status signal each, each an unsigned integer."""
+        for st in self.config.status_messages:
+            self._status_check(st)
+
+    def _status_check(self, st: StatusConfig) -> None:
         msg = self.sent_message(st.key, st.message, st.frame_id)
         if msg is None:
             return
@@ -810,6 +812,10 @@ class _Checker:
                 continue
             if not is_integer_signal(sig) or sig.is_signed:
                 self.report.error(spec.key, f"signal {sig.name} must be an unsigned integer")
+            if sig.name in mapped:
+                self.report.error(
+                    spec.key, f"signal {sig.name} is also {mapped[sig.name]}: one role a signal"
+                )
             mapped[sig.name] = spec.key
         if not mapped:
             self.report.error(

@@ -24,6 +24,7 @@ the same functions, so the two can never drift apart.
   fits its frame (8 bytes, or the bus's CAN FD length).
 * **Status and Reset**: the status signals of :data:`gateway.config.STATUS_ROLES`
   packed in order (those it marks ``generated``, and those the config names); a
+  second status message (the health frame) gets every role the heartbeat leaves; a
   Reset message gets one bit per Reset signal the config names, after an AUTOSAR
   E2E header (CRC byte 0, alive counter in the low nibble of byte 1) when a Reset
   source protects it.
@@ -48,6 +49,7 @@ from gateway.config import (
     GatewayConfig,
     OutputSignal,
     SignalRef,
+    StatusConfig,
     VariableConfig,
 )
 from gateway.dbc import FD_LENGTHS, find_message, find_signal, frame_key
@@ -309,16 +311,28 @@ def output_message(
     )
 
 
+#: the comments of the two status messages (the generated DBC's CM_ BO_)
+STATUS_TEXT = "Gateway heartbeat. Counters saturate at their maximum; the cycle counter wraps."
+HEALTH_TEXT = (
+    "Gateway health: the counters the heartbeat has no room for (overload, outages, record "
+    "drops, E2E), sent right after each heartbeat. Counters since start, saturating at their "
+    "maximum."
+)
+
+
 def status_message(
-    config: GatewayConfig, frame_id: int, *, nodes: Nodes, cycle_ms: int | None
+    config: GatewayConfig,
+    frame_id: int,
+    *,
+    nodes: Nodes,
+    cycle_ms: int | None,
+    status: StatusConfig | None = None,
 ) -> MessageDef:
-    """The status (heartbeat) message: the config's status signals, packed in table order."""
-    assert config.status is not None
-    names = {
-        s.role: s.name
-        for s in config.status.signals
-        if s.explicit or next(r for r in STATUS_ROLES if r.name == s.role).generated
-    }
+    """A status message (default: the heartbeat, ``config.status``): the signals of the
+    roles it generates (:attr:`StatusConfig.generated`), packed in table order."""
+    st = status if status is not None else config.status
+    assert st is not None
+    names = {s.role: s.name for s in st.signals if s.role in st.generated}
     receivers = nodes.consumers or (NO_NODE,)
     signals = []
     at = 0
@@ -333,16 +347,19 @@ def status_message(
     length = _frame_bytes(at, config.bus.fd)
     if length is None:
         raise DbcError(
-            f"{config.source}: status: the status signals need {at} bits, more than one frame "
-            f"holds: switch some off (status.signals.<role>: null)"
+            f"{config.source}: {st.key}: the status signals need {at} bits, more than one frame "
+            f"holds: switch some off ({st.key}.signals.<role>: null) or list a second status "
+            "message"
         )
+    if not signals:
+        raise DbcError(f"{config.source}: {st.key}: no status signal left to generate")
     return MessageDef(
-        config.status.message,
+        st.message,
         frame_id,
         length,
         nodes.gateway,
         tuple(signals),
-        "Gateway heartbeat. Counters saturate at their maximum; the cycle counter wraps.",
+        STATUS_TEXT if st is config.status else HEALTH_TEXT,
         cycle_ms,
     )
 
@@ -543,16 +560,15 @@ def plan(
     cycle = round(period_ms) if abs(period_ms - round(period_ms)) < 1e-9 else None
     resets, protected = _reset_plan(config, db)
     outputs = [v for v in config.variables if find_message(db, v.output.message) is None]
-    st = config.status
-    status = st if st is not None and find_message(db, st.message) is None else None
+    statuses = [st for st in config.status_messages if find_message(db, st.message) is None]
     es = config.e2e_status
     e2e_status = es if es is not None and find_message(db, es.message) is None else None
     for var in outputs:
         ids.reserve(var.output.frame_id, var.output.message, f"{src}{var.output.key}.frame_id")
     for name, (_signals, fid, key) in resets.items():
         ids.reserve(fid, name, f"{src}{key}.frame_id")
-    if status is not None:
-        ids.reserve(status.frame_id, status.message, f"{src}status.frame_id")
+    for st in statuses:
+        ids.reserve(st.frame_id, st.message, f"{src}{st.key}.frame_id")
     if e2e_status is not None:
         ids.reserve(e2e_status.frame_id, e2e_status.message, f"{src}e2e_status.frame_id")
     out: list[MessageDef] = []
@@ -597,9 +613,9 @@ def plan(
         )
     every = config.status_every * period_ms
     status_cycle = round(every) if every and abs(every - round(every)) < 1e-9 else None
-    if status is not None:
-        fid = ids.take(status.frame_id, status.message, f"{src}status")
-        out.append(status_message(config, fid, nodes=nodes, cycle_ms=status_cycle))
+    for st in statuses:
+        fid = ids.take(st.frame_id, st.message, f"{src}{st.key}")
+        out.append(status_message(config, fid, nodes=nodes, cycle_ms=status_cycle, status=st))
     if e2e_status is not None:
         fid = ids.take(e2e_status.frame_id, e2e_status.message, f"{src}e2e_status")
         out.append(e2e_status_message(config, fid, nodes=nodes, cycle_ms=status_cycle))

@@ -200,7 +200,8 @@ class Pipeline:
         self._protectors = self._build_protectors()
         self._routes_protected = any(r.e2e is not None and r.values for r in self._routes.values())
         self._outputs = codec.OutputEncoder(config, db)
-        self._status = codec.StatusEncoder(config, db) if config.status is not None else None
+        #: the heartbeat's and the health frame's encoders, those the config names
+        self._status = [codec.StatusEncoder(config, db, st) for st in config.status_messages]
         e2e_status = config.e2e_status
         self._e2e_status = (
             codec.E2EStatusEncoder(config, db)
@@ -645,13 +646,21 @@ class Pipeline:
             values.update(counters)
         return values
 
-    def status_frame(self, counters: Mapping[str, int] | None = None) -> can.Message | None:
-        """The status/heartbeat frame (None when the config names no status message)."""
-        if self._status is None:
-            return None
-        frame = self._status.encode(self.status_values(counters))
+    def status_frames(self, counters: Mapping[str, int] | None = None) -> list[can.Message]:
+        """The status frames, from one set of values: the heartbeat, then the health frame
+        (those the config names; none when it names no status message)."""
+        if not self._status:
+            return []
+        values = self.status_values(counters)
+        frames = [enc.encode(values) for enc in self._status]
         self._bus_off_seen = False
-        return frame
+        return frames
+
+    def status_frame(self, counters: Mapping[str, int] | None = None) -> can.Message | None:
+        """The status/heartbeat frame alone (None when the config names no status message);
+        the live loop sends :meth:`status_frames`."""
+        frames = self.status_frames(counters)
+        return frames[0] if frames else None
 
     def e2e_status_frame(self) -> can.Message | None:
         """The next page of the E2E status frame (None if the config or DBC has none): the
@@ -691,6 +700,9 @@ class Pipeline:
         # the Reset sources' levels (a source held at 1 must not act again after a reload),
         # and decisions not yet turned into events, for the variables kept
         self.reset_gate.carry_levels(old.reset_gate)
+        # the output frames' rolling counter goes on: a receiver supervising it must not see
+        # a reload as a jump (found on the vcan bench: it restarted at 0)
+        self._outputs.counter = old._outputs.counter
         # E2E: the receivers' previous counters and the senders' next ones go on, so that a
         # reload is no counter jump for anyone
         for key, route in self._routes.items():

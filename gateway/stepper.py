@@ -317,10 +317,12 @@ class Stepper:
         return self.pipeline.status_frame(self.counters() if counters is None else counters)
 
     def status_frames(self, counters: Mapping[str, int] | None = None) -> list[can.Message]:
-        """What is due with the status after a step: the status frame and the next page of
-        the E2E status frame, those the config has."""
-        frames = [self.status_frame(counters), self.pipeline.e2e_status_frame()]
-        return [f for f in frames if f is not None]
+        """What is due with the status after a step: the status frame, the health frame and
+        the next page of the E2E status frame, those the config has."""
+        c = self.counters() if counters is None else counters
+        frames = self.pipeline.status_frames(c)
+        page = self.pipeline.e2e_status_frame()
+        return frames if page is None else [*frames, page]
 
     # -- reload -------------------------------------------------------------------------
     def swap(self, pipeline: Pipeline, settings: LoopSettings) -> Swapped:

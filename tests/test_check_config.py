@@ -209,7 +209,7 @@ def test_cli_ok(capsys: pytest.CaptureFixture[str]) -> None:
     assert len(lines) == 1
     assert lines[0].endswith(
         "OK: 3 variable(s) (AOA, PITCH_RATE, AIRSPEED), 12 input frames, "
-        "status QV_Status (0x3F0), socketcan vcan0, 100 Hz timer mode"
+        "status QV_Status (0x3F0), health QV_Health (0x3F2), socketcan vcan0, 100 Hz timer mode"
     )
     assert out.err == ""
 

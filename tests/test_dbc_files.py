@@ -25,12 +25,13 @@ def test_committed_files_equal_the_generator() -> None:
 
 
 def test_databases_are_realistic() -> None:
-    for path, n in ((BENCH_DBC, 3), (BENCH16_DBC, 16)):
+    # the bench's own frames: Reset, status and health; the benchmark's: Reset and status
+    for path, n, own in ((BENCH_DBC, 3, 3), (BENCH16_DBC, 16, 2)):
         db = cantools.database.load_file(str(path), strict=True)
         ids = [m.frame_id for m in db.messages]
         assert len(ids) == len(set(ids)) and all(i <= 0x7FF for i in ids)
         assert not any(m.is_extended_frame for m in db.messages)
-        assert len(db.messages) == 4 * n + n + 2
+        assert len(db.messages) == 4 * n + n + own
         names = {node.name for node in db.nodes}
         assert {"QUADVOTE", "MAINT", "FCC", "AOA_1", "AOA_4"} <= names
         for m in db.messages:
@@ -44,3 +45,22 @@ def test_databases_are_realistic() -> None:
         assert value.is_signed and value.unit == "deg" and value.scale == 0.01
         quality = db.get_message_by_name("AOA_Vote").get_signal_by_name("AOA_Quality")
         assert quality.maximum == 4 and quality.choices[4] == "FourSignals"
+
+
+def test_the_bench_health_frame_carries_every_counter_the_heartbeat_has_no_room_for() -> None:
+    from gateway.config import STATUS_ROLES
+
+    db = cantools.database.load_file(str(BENCH_DBC), strict=True)
+    status, health = db.get_message_by_name("QV_Status"), db.get_message_by_name("QV_Health")
+    assert (status.frame_id, health.frame_id) == (0x3F0, 0x3F2)
+    assert health.length == 8 and health.cycle_time == status.cycle_time
+    on = {
+        "QV_Status": {s.name for s in status.signals},
+        "QV_Health": {s.name for s in health.signals},
+    }
+    for role in STATUS_ROLES:
+        home = "QV_Status" if role.generated else "QV_Health"
+        assert f"QV_{role.suffix}" in on[home], role.name  # each role on one signal
+        assert all(f"QV_{role.suffix}" not in names for m, names in on.items() if m != home)
+        sig = db.get_message_by_name(home).get_signal_by_name(f"QV_{role.suffix}")
+        assert sig.comment == role.text  # what it counts, in the DBC

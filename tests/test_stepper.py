@@ -243,10 +243,14 @@ def test_reload_keeps_voter_state_and_a_bad_config_changes_nothing(tmp_path: Pat
     assert (
         vg.pipeline is new.pipeline and vg.pipeline.config.variables[0].sensors[1].timeout_s == 0.3
     )
+    before = vg.outputs()[-1]["AOA_Counter"]
     after = vg.outputs(vg.play([far_off_s2(k) for k in range(50)]))
     # the state went over: signal 2 stays failed (a fresh voter would start with it valid)
     assert all(o["AOA_Valid2"] == 0 and o["AOA_Quality"] == 3 for o in after)
     assert vg.stepper.stats.steps == 200  # one cycle count across the reload
+    # and the output frames' rolling counter rolls on, no jump at the reload
+    counters = [before] + [o["AOA_Counter"] for o in after]
+    assert all((b - a) % 16 == 1 for a, b in zip(counters, counters[1:], strict=False)), counters
 
     # a bad config is refused with a line naming the key; the running one goes on
     path.write_text(text.replace("rate_hz: 100", "rate_hz: -5"))

@@ -97,9 +97,9 @@ def run(args: argparse.Namespace) -> int:
     sensors = {s.message for v in config.variables for s in v.sensors}
     sensors |= {s.validity.message for v in config.variables for s in v.sensors if s.validity}
     status = ""
-    if config.status is not None:
-        msg = db.get_message_by_name(config.status.message)
-        status = f", status {msg.name} ({format_id(msg)})"
+    for st in config.status_messages:
+        msg = db.get_message_by_name(st.message)
+        status += f", {'status' if st is config.status else 'health'} {msg.name} ({format_id(msg)})"
     es = config.e2e_status
     if es is not None and (es.explicit or es.message in {m.name for m in db.messages}):
         msg = db.get_message_by_name(es.message)

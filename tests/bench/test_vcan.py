@@ -14,6 +14,7 @@ emulated one on a shared host. Each bound says why it is what it is.
 from __future__ import annotations
 
 import itertools
+import re
 import signal
 import sqlite3
 import subprocess
@@ -252,6 +253,10 @@ def test_cantools_decode_reads_the_capture(paper_timer: dict) -> None:
     assert any(
         ":: QV_Status(" in line and "QV_Overruns: 0" in line for line in out.stdout.splitlines()
     )
+    assert any(
+        ":: QV_Health(" in line and "QV_FramesShed: 0" in line and "QV_Disconnects: 0" in line
+        for line in out.stdout.splitlines()
+    )
 
 
 # --------------------------------------------------------------------------- 3
@@ -313,7 +318,13 @@ def test_a_sensor_unplugged_and_back(cfg: tuple[Any, Any], tmp_path: Path) -> No
     # step more than timeout_s (3 cycles) after its last frame
     lost_cycles, back_cycles = healing_cycles(config, 50)
     timeout_cycles = round(config.variables[0].sensors[1].timeout_s * vk.RATE_HZ)
-    assert timeout_cycles + lost_cycles <= steps_to_lost + 1 <= timeout_cycles + lost_cycles + 2
+    # (on failure: what the daemon's status and health frames said meanwhile)
+    window = [(round(t - last, 3), d) for t, d in vk.decode(db, frames, "QV_Status") if t >= last]
+    health = [(round(t - last, 3), d) for t, d in vk.decode(db, frames, "QV_Health") if t >= last]
+    seen = (steps_to_lost, [t for t, _ in rows[: steps_to_lost + 1]], window[:12], health[:12])
+    assert timeout_cycles + lost_cycles <= steps_to_lost + 1 <= timeout_cycles + lost_cycles + 2, (
+        seen
+    )
     assert all(d["AOA_Quality"] == 3 for _, d in rows[steps_to_lost + 1 : steps_to_lost + 40])
     after = aoa(db, frames, since=first)
     steps_to_back = next(k for k, (_, d) in enumerate(after) if d["AOA_Valid2"] == 1)
@@ -367,9 +378,17 @@ def test_link_down_and_up_is_one_outage(cfg: tuple[Any, Any], tmp_path: Path) ->
     # an outage is not a bus error: QV_BusErrors counts error frames, and there were none
     status = [d for t, d in vk.decode(db, frames, "QV_Status") if t >= t_up]
     assert status[-1]["QV_BusErrors"] == 0, status[-1]
+    # it is one disconnect, on the health frame: none before the outage, one after it
+    health = vk.decode(db, frames, "QV_Health")
+    assert [d["QV_Disconnects"] for t, d in health if t < t_up - 3.0][-1] == 0
+    after = [d["QV_Disconnects"] for t, d in health if t >= t_up]
+    assert after and set(after) == {1}, after
 
 
 # --------------------------------------------------------------------------- 5
+
+#: steady seconds before the SIGHUP: the daemon's own cycle-to-cycle jitter
+HUP_STEADY_S = 3.0
 
 #: a flood lasts this long; RSS is sampled every half second
 FLOOD_S = 6.0
@@ -381,7 +400,7 @@ def flood(tmp: Path, cfg: tuple[Any, Any], argv: list[str]) -> dict:
     vk.write_log(steady, steady_cycle(config), config, db)
     # capture only the outputs and the status: candump writing the flood would
     # take the CPU the test is about
-    with vk.bench(tmp, filters="300:7F0,3F0:7FF") as procs:
+    with vk.bench(tmp, filters="300:7F0,3F0:7FD") as procs:  # 0x3F0 and 0x3F2
         cap = procs[0]
         procs.append(vk.player(steady, tmp, loop=True))
         time.sleep(0.5)
@@ -440,6 +459,8 @@ def test_flood_of_foreign_frames(cfg: tuple[Any, Any], tmp_path: Path) -> None:
     assert all(d["AOA_Quality"] == 4 for _, d in rows[-20:])
     # nothing reached the daemon to shed: the kernel's filter took the flood
     assert "more input than a cycle can decode" not in run["log"], run["log"]
+    health = vk.decode(cfg[1], run["frames"], "QV_Health")
+    assert health and health[-1][1]["QV_FramesShed"] == 0 == health[-1][1]["QV_BacklogCycles"]
 
 
 def test_flood_of_a_watched_id(cfg: tuple[Any, Any], tmp_path: Path) -> None:
@@ -453,6 +474,16 @@ def test_flood_of_a_watched_id(cfg: tuple[Any, Any], tmp_path: Path) -> None:
     assert run["log"].count("more input than a cycle can decode") == 1, run["log"]
     ends = [e.detail for e in read_events(run["record"]) if e.kind == "overload_end"]
     assert len(ends) == 1 and " 0 frames shed" not in ends[0], ends
+    # and on the bus: the health frame's counts since start are the episode's (the only
+    # one), saturated at the signals' maximum
+    m = re.search(r"(\d+) cycles with a backlog, (\d+) frames shed", ends[0])
+    assert m, ends[0]
+    cycles, shed = int(m[1]), int(m[2])
+    health = [d for t, d in vk.decode(cfg[1], run["frames"], "QV_Health")]
+    assert health[-1]["QV_FramesShed"] == min(shed, 65535) > 0, (health[-1], ends[0])
+    assert health[-1]["QV_BacklogCycles"] == min(cycles, 255), (health[-1], ends[0])
+    shed_seen = [int(d["QV_FramesShed"]) for d in health]
+    assert shed_seen == sorted(shed_seen)  # a count since start never goes back
 
 
 # --------------------------------------------------------------------------- 6
@@ -477,7 +508,7 @@ def test_sighup_takes_effect_without_a_gap_and_sigkill_keeps_the_record(
         daemon = vk.Daemon(cfg_path, tmp_path)
         procs.append(daemon)
         wait_quality(cap, db, 4, COLD_START_S)
-        time.sleep(1.0)
+        time.sleep(HUP_STEADY_S)  # the daemon's own steady jitter, to compare the reload with
         vk.config_vm(tmp_path, params_edit=lower_upper)  # the same file, rewritten
         t_hup = time.time()
         mark = len(daemon.notify.seen)
@@ -497,12 +528,29 @@ def test_sighup_takes_effect_without_a_gap_and_sigkill_keeps_the_record(
     range_at = next(t for t, d in rows if d["AOA_Range1"] == 1)
     assert range_at > t_hup
     assert all(d["AOA_Range3"] == 0 and d["AOA_Range4"] == 0 for _, d in rows)
-    # no gap: the new config is parsed in a helper thread and swapped in between
-    # two steps, so the frames keep their period and their counter
-    gaps = np.diff([t for t, _ in rows])
-    assert gaps.max() < 1.5 * vk.PERIOD, gaps.max()
+    # no gap: the new config is parsed in a helper thread and swapped in between two
+    # steps, so the frames keep their counter (a new pipeline once restarted it at 0)...
     counters = [int(d["AOA_Counter"]) for _, d in rows]
-    assert all((b - a) % 16 == 1 for a, b in itertools.pairwise(counters))
+    assert all((b - a) % 16 == 1 for a, b in itertools.pairwise(counters)), counters
+    # ... and their period. What "no gap" can mean is measured on the same daemon in
+    # the same run: its steady seconds before the SIGHUP. The parse takes half of the
+    # CPU for seconds (in the guest: 5-15 s of an emulated CPU), so a daemon whose
+    # steady steps already come late (gaps past 1.25 periods: it runs near its CPU's
+    # limit) may lose one slot to it, counted in its own QV_SkippedDeadlines; a daemon
+    # with CPU to spare loses none. A parse in the loop thread, or a garbage collection
+    # during it (0.65 s measured), costs several slots and fails either way.
+    steady = [t for t, _ in aoa(db, frames, since=t_hup - HUP_STEADY_S) if t < t_hup]
+    jitter = float(np.diff(steady).max())
+    spare = 0 if jitter <= 1.25 * vk.PERIOD else 1
+    health = [(t, d) for t, d in vk.decode(db, frames, "QV_Health") if t <= t_kill]
+    skipped = [int(d["QV_SkippedDeadlines"]) for t, d in health if t >= t_hup - vk.PERIOD]
+    lost = skipped[-1] - skipped[0]
+    assert lost <= spare, (lost, spare, jitter)
+    gaps = np.diff([t for t, _ in rows if t >= t_hup - vk.PERIOD])
+    assert gaps.max() < (1.5 + spare) * vk.PERIOD + max(0.0, jitter - vk.PERIOD), (
+        gaps.max(),
+        jitter,
+    )
     # after SIGKILL and a restart the SQLite record is intact and has both runs
     record = tmp_path / "record.sqlite"
     with sqlite3.connect(record) as db_conn:
@@ -560,3 +608,6 @@ def test_bad_frames_are_counted_and_survived(cfg: tuple[Any, Any], tmp_path: Pat
     assert status[-1]["QV_FramesRejected"] == 10, status[-1]
     assert status[-1]["QV_BusErrors"] == 5, status[-1]
     assert any(d["QV_BusOff"] == 1 for d in status), "a bus-off report never reached a status frame"
+    # and counted, on the health frame: five bus-off reports
+    health = [d for t, d in vk.decode(db, frames, "QV_Health") if t >= t_bad]
+    assert health[-1]["QV_BusOffCount"] == 5, health[-1]
