@@ -7,6 +7,7 @@ result on any machine under any load.
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import can
@@ -250,7 +251,7 @@ def test_reload_keeps_voter_state_and_a_bad_config_changes_nothing(tmp_path: Pat
     assert vg.stepper.stats.steps == 200  # one cycle count across the reload
     # and the output frames' rolling counter rolls on, no jump at the reload
     counters = [before] + [o["AOA_Counter"] for o in after]
-    assert all((b - a) % 16 == 1 for a, b in zip(counters, counters[1:], strict=False)), counters
+    assert all((b - a) % 16 == 1 for a, b in itertools.pairwise(counters)), counters
 
     # a bad config is refused with a line naming the key; the running one goes on
     path.write_text(text.replace("rate_hz: 100", "rate_hz: -5"))

@@ -47,6 +47,7 @@ class VirtualGateway(Built):
         self.steps: list[Step] = []
         self.sent: list[can.Message] = []  # what the gateway sent: outputs and status frames
         self.status_frames: list[can.Message] = []
+        self.health_frames: list[can.Message] = []
         self.e2e_pages: list[can.Message] = []  # the E2E status frames sent
 
     @property
@@ -104,14 +105,17 @@ class VirtualGateway(Built):
             steps.append(step)
             self.sent.extend(step.result.frames)
             if step.status_due:  # built right after its step, as the live loop does
-                frame = self.stepper.status_frame()
-                if frame is not None:
-                    self.status_frames.append(frame)
-                    self.sent.append(frame)
-                page = self.pipeline.e2e_status_frame()
-                if page is not None:  # the E2E status frame's next page
-                    self.e2e_pages.append(page)
-                    self.sent.append(page)
+                # the heartbeat, the health frame, the E2E status frame's next page
+                frames = self.stepper.status_frames()
+                self.sent.extend(frames)
+                heartbeat, health = self._status_ids()
+                for frame in frames:
+                    if frame.arbitration_id == heartbeat:
+                        self.status_frames.append(frame)
+                    elif frame.arbitration_id == health:
+                        self.health_frames.append(frame)
+                    else:
+                        self.e2e_pages.append(frame)
         self.steps.extend(steps)
         return steps
 
@@ -130,6 +134,18 @@ class VirtualGateway(Built):
         assert self.config.status is not None
         msg = self.db.get_message_by_name(self.config.status.message)
         return [decode(msg, bytes(f.data)) for f in self.status_frames]
+
+    def health(self) -> list[dict]:
+        """The decoded health frames (the second status message), in the order sent."""
+        assert self.config.health is not None
+        msg = self.db.get_message_by_name(self.config.health.message)
+        return [decode(msg, bytes(f.data)) for f in self.health_frames]
+
+    def _status_ids(self) -> tuple[int | None, int | None]:
+        ids = []
+        for st in (self.config.status, self.config.health):
+            ids.append(None if st is None else self.db.get_message_by_name(st.message).frame_id)
+        return ids[0], ids[1]
 
 
 def valid_at(pipeline: Pipeline, t: float) -> np.ndarray:
