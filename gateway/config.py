@@ -693,7 +693,8 @@ def _status(top: Section) -> tuple[StatusConfig, ...]:
         items = [(v, f"status[{i}]") for i, v in enumerate(value)]
     else:
         items = [(value, "status")]
-    parsed = []  # (section, message, prefix, frame_id, signals section, explicit names)
+    # (section, message, prefix, frame_id, signals section, explicit names)
+    parsed: list[tuple[Section, str, str, int | None, Section, dict[str, str | None]]] = []
     named: dict[str, str] = {}  # role -> the key that put it on a signal
     for raw, key in items:
         s = Section({"message": raw} if isinstance(raw, str) else raw, key, top.source)
