@@ -99,8 +99,8 @@ def test_outputs_are_written_and_read_back(paper_replay, paper_log):
     n_in = len(list(read_logs([paper_log])))
     summary = json.loads((outdir / "paper.summary.json").read_text())
     assert summary["cycles"] == 4000 and summary["frames_in"] == n_in == 16000
-    # per step: 3 voted frames and the status frame
-    assert len(out_frames) == n_in + summary["frames_out"] == n_in + 4 * 4000
+    # per step: 3 voted frames, the status frame and the health frame
+    assert len(out_frames) == n_in + summary["frames_out"] == n_in + 5 * 4000
     times = [t for _, t in out_frames]
     assert times == sorted(times)
     assert any(not m.is_rx for m, _ in out_frames)
@@ -134,7 +134,7 @@ def test_output_format_follows_the_input_or_format(paper_log, tmp_path, fmt):
     outdir = tmp_path / "o"
     assert run_replay(paper_log, outdir, "--format", fmt, "--stop", "2") == 0
     frames = list(read_logs([outdir / f"paper.{fmt}"]))
-    assert len(frames) == 800 + 4 * 200
+    assert len(frames) == 800 + 5 * 200  # the log, then per step 3 voted, status and health
 
 
 def test_start_stop_and_the_record(paper_log, tmp_path, capsys):
