@@ -484,14 +484,16 @@ def test_flood_of_a_watched_id(cfg: tuple[Any, Any], tmp_path: Path) -> None:
     assert run["log"].count("more input than a cycle can decode") == 1, run["log"]
     ends = [e.detail for e in read_events(run["record"]) if e.kind == "overload_end"]
     assert len(ends) == 1 and " 0 frames shed" not in ends[0], ends
-    # and on the bus: the health frame's counts since start are the episode's (the only
-    # one), saturated at the signals' maximum
+    # and on the bus: the health frame's shed count since start is the episode's (the
+    # only one: frames are shed only in an overload), saturated at the signal's maximum;
+    # its backlog cycles since start include the episode's and those a slow daemon had
+    # without shedding (measured: 38 since start, 16 in the episode)
     m = re.search(r"(\d+) cycles with a backlog, (\d+) frames shed", ends[0])
     assert m, ends[0]
     cycles, shed = int(m[1]), int(m[2])
     health = [d for t, d in vk.decode(cfg[1], run["frames"], "QV_Health")]
     assert health[-1]["QV_FramesShed"] == min(shed, 65535) > 0, (health[-1], ends[0])
-    assert health[-1]["QV_BacklogCycles"] == min(cycles, 255), (health[-1], ends[0])
+    assert health[-1]["QV_BacklogCycles"] >= min(cycles, 255), (health[-1], ends[0])
     shed_seen = [int(d["QV_FramesShed"]) for d in health]
     assert shed_seen == sorted(shed_seen)  # a count since start never goes back
 
