@@ -1,8 +1,13 @@
-"""The encoder's fast path: everything that leans on cantools' or python-can's internals.
+"""The codec's fast paths: everything that leans on cantools' or python-can's internals.
 
 :mod:`gateway.codec` stays on the libraries' public API; this private module
-holds the three shortcuts it takes when they are proven equal to that API, so
+holds the shortcuts it takes when they are proven equal to that API, so
 that an upgrade of either library touches this file only:
+
+* :func:`signal_unpacker`: decodes the signals an input frame feeds with
+  precomputed shifts and masks on the payload as one integer, instead of
+  ``Message.decode`` (which unpacks, converts and scales every signal of the
+  message into a new dict: most of a frame's cost in the pipeline);
 
 * :func:`compiled_packer`: packs a message with cantools' compiled bitstruct
   formats (the private ``Message._codecs``), skipping the per-value conversion
@@ -29,6 +34,114 @@ from cantools.database.can import Message
 
 #: a function raw-values dict -> payload
 Pack = Callable[[Mapping[str, Any]], bytes]
+#: a function payload -> the decoded values of some signals, in the order asked for
+Unpack = Callable[[bytes | bytearray], Sequence[Any]]
+
+
+def _cantools_values(message: Message, names: Sequence[str]) -> Unpack:
+    """The reference: ``Message.decode`` (numbers, no choices), then the signals asked for
+    (None for one the payload does not carry: a multiplexer page that does not select it)."""
+    decode = message.decode
+
+    def values(data: bytes | bytearray) -> list[Any]:
+        d = decode(bytes(data), decode_choices=False, scaling=True, allow_excess=False)
+        return [d.get(n) for n in names]  # type: ignore[union-attr]
+
+    return values
+
+
+def decode_probes(length: int, seed: int = 20240521) -> list[bytes]:
+    """Payloads that pin down every bit of a layout: all zeros, all ones, the two
+    alternating patterns, every bit set alone and cleared alone, and random ones."""
+    import random
+
+    rng = random.Random(seed)
+    n = 8 * length
+    full = (1 << n) - 1
+    ints = [0, full, int("55" * length or "0", 16), int("AA" * length or "0", 16)]
+    for b in range(n):
+        ints += [1 << b, full ^ (1 << b)]
+    ints += [rng.getrandbits(n) for _ in range(64)]
+    return [x.to_bytes(length, "big") for x in ints]
+
+
+def signal_unpacker(message: Message, names: Sequence[str]) -> Unpack | None:
+    """A payload -> values function for the signals ``names`` of ``message``, equal to
+    ``Message.decode(..., decode_choices=False, scaling=True)`` on payloads of exactly the
+    message's length; None when the layout is not covered or a probe differs.
+
+    Covered: a message that is neither multiplexed nor a container, and whose signals
+    asked for are integers (signed or not, any scale and offset), Intel or Motorola.
+    Then each is ``((payload >> shift) & mask)`` of the payload read as one integer (in
+    the byte order of the signal), sign-extended, then ``raw * scale + offset`` as
+    cantools computes it. The function is generated once (straight-line code, no loop
+    over signals) and proven on :func:`decode_probes` against ``Message.decode``: the
+    same values of the same types, or the same refusal, for every probe.
+    """
+    try:
+        if message.is_multiplexed() or message.is_container or not names:
+            return None
+        length = message.length
+        width = 8 * length
+        lines = []
+        env: dict[str, Any] = {"_from": int.from_bytes}
+        outs = []
+        orders = set()
+        for k, name in enumerate(names):
+            sig = message.get_signal_by_name(name)
+            if sig.is_float or sig.conversion.is_float or sig.multiplexer_ids or sig.length < 1:
+                return None
+            if sig.byte_order == "little_endian":
+                word, shift = "le", sig.start
+            else:  # the start bit is the MSB in DBC sawtooth numbering
+                msb = 8 * (sig.start // 8) + (7 - sig.start % 8)
+                word, shift = "be", width - msb - sig.length
+            if shift < 0 or shift + sig.length > width:
+                return None
+            orders.add(word)
+            mask = (1 << sig.length) - 1
+            expr = f"({word} >> {shift}) & {mask}" if shift else f"{word} & {mask}"
+            if sig.is_signed:
+                half = 1 << (sig.length - 1)
+                expr = f"(({expr}) ^ {half}) - {half}"
+            scale, offset = sig.conversion.scale, sig.conversion.offset
+            lines.append(f"    r{k} = {expr}")
+            if type(scale) is int and type(offset) is int and scale == 1 and offset == 0:
+                outs.append(f"r{k}")
+            else:
+                env[f"k{k}"], env[f"o{k}"] = scale, offset
+                outs.append(f"r{k} * k{k} + o{k}")
+        head = [f'    {w} = _from(data, "{"little" if w == "le" else "big"}")' for w in sorted(orders)]
+        src = "def unpack(data):\n" + "\n".join(head + lines) + f"\n    return ({', '.join(outs)},)\n"
+        exec(src, env)  # noqa: S102 - only numbers of our own are in the source
+        fast: Unpack = env["unpack"]
+        slow = _cantools_values(message, names)
+        for probe in decode_probes(length):
+            try:
+                want = slow(probe)
+            except Exception:
+                return None  # cantools refuses a payload of the right length: keep to it
+            got = fast(probe)
+            if len(got) != len(want) or any(
+                type(a) is not type(b) or a != b for a, b in zip(got, want, strict=True)
+            ):
+                return None
+        return fast
+    except Exception:  # cantools internals changed: stay on the public API
+        return None
+
+
+def values_decoder(message: Message, names: Sequence[str]) -> tuple[Unpack, bool]:
+    """The decoder of ``names`` in ``message`` frames: (function, whether it is the fast one).
+
+    The function takes a payload of exactly the message's length and returns the values
+    in the order of ``names`` (None for a signal a multiplexed frame does not carry); it
+    raises where ``Message.decode`` raises.
+    """
+    fast = signal_unpacker(message, names)
+    if fast is not None:
+        return fast, True
+    return _cantools_values(message, names), False
 
 
 def keyword_frame(frame_id: int, extended: bool, data: bytes, fd: bool) -> can.Message:

@@ -1,6 +1,8 @@
 """DBC decoding of input frames and encoding of output, status and (simulated) sensor frames.
 
-All bit packing goes through cantools. Values are checked here, before
+All bit packing goes through cantools, or through the fast paths of
+:mod:`gateway._fastpath` where those are proven equal to it when they are built
+(input frames: :func:`values_decoder`; output frames: :class:`OutputEncoder`). Values are checked here, before
 cantools sees them: every value is converted to the signal's raw integer and
 clamped to both the bit width and the DBC's ``[min|max]`` (a clamp is counted,
 never silent), NaN is replaced by the last good value (and counted). Only then
@@ -125,6 +127,20 @@ def make_frame(message: Message, data: bytes) -> can.Message:
 def decode(message: Message, data: bytes | bytearray) -> dict[str, float]:
     """Decode a payload of exactly the DBC length into numbers (no choices)."""
     return message.decode(bytes(data), decode_choices=False, scaling=True, allow_excess=False)  # type: ignore[return-value]
+
+
+def values_decoder(message: Message, names: Sequence[str]) -> tuple[_fastpath.Unpack, bool]:
+    """The decode of input frames of ``message``: payload (exactly the DBC length) -> the
+    values of the signals ``names`` in that order, numbers as :func:`decode` gives them
+    (None for a signal a multiplexed frame does not carry), and whether it is the fast
+    path. Raises where cantools' decode raises.
+
+    The fast path (shifts and masks on the payload as one integer) covers messages that
+    are not multiplexed, with integer signals, Intel or Motorola; it is proven equal to
+    cantools' decode on probe payloads when it is built, and anything else, or any
+    difference, is cantools' decode itself.
+    """
+    return _fastpath.values_decoder(message, names)
 
 
 # --------------------------------------------------------------------------- outputs

@@ -7,9 +7,13 @@ is always the caller's clock (monotonic live, the log's time in replay), never
 ``msg.timestamp``: on socketcan that is the kernel's wall-clock receive time,
 which cannot be compared with a monotonic clock.
 
-Cost per frame: one dict lookup by (id, id type) and one cantools decode; the
-route of every input id (which variable, which lane, which signal names) is
-built once here. Nothing the bus delivers can raise out of :meth:`feed`: bad
+Cost per frame: one dict lookup by (id, id type) and one decode of the signals
+the frame feeds (:func:`gateway.codec.values_decoder`: shifts and masks proven
+equal to cantools' decode when the route is built, else cantools' decode); the
+route of every input id (which lanes, which signals) is built once here. The
+sample table is numpy arrays for the step, written per frame through flat
+``array.array`` buffers they are views of (an item write there costs half of a
+numpy item write, and nothing has to be copied between the two). Nothing the bus delivers can raise out of :meth:`feed`: bad
 frames are counted in :class:`PipelineStats` and leave the sensor's previous
 sample in place (it then ages into its timeout, i.e. a missing sample).
 
@@ -37,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from array import array
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from operator import attrgetter
@@ -125,16 +130,22 @@ class StepResult:
 
 @dataclass(frozen=True)
 class _Route:
-    """What one input frame id feeds: decoded by ``message``."""
+    """What one input frame id feeds. ``decode`` turns a payload into the values of the
+    signals in ``fields`` (None for one a multiplexed frame does not carry); the rest
+    refers to those by their index in ``fields``, and to lanes by ``4 * variable + lane``
+    (the flat index of the sample table)."""
 
     message: Any  # cantools Message
     length: int
-    values: tuple[tuple[int, int, str], ...]  # (var, lane, value signal)
-    validities: tuple[tuple[int, int, str, frozenset[int]], ...]  # (..., signal, valid raws)
-    resets: tuple[tuple[str, tuple[int, ...]], ...]  # (signal, variables it resets)
-    conditions: tuple[tuple[str, int], ...] = ()  # (signal, reset_policy.allow_when index)
+    fields: tuple[str, ...]  # the signals decoded
+    decode: Any  # payload -> values of ``fields`` (gateway.codec.values_decoder)
+    fast: bool  # decode is the fast path (gateway._fastpath.signal_unpacker)
+    values: tuple[tuple[int, int], ...]  # (lane, field of its value)
+    validities: tuple[tuple[int, int, frozenset[int]], ...]  # (lane, field, valid raws)
+    resets: tuple[tuple[str, int, tuple[int, ...]], ...]  # (signal, field, variables)
+    conditions: tuple[tuple[int, int], ...] = ()  # (field, reset_policy.allow_when index)
     e2e: E2EChecker | None = None  # the frame's E2E check (one sender: one checker)
-    e2e_counter: str | None = None  # profile 0: the alive counter's signal
+    e2e_counter: int | None = None  # profile 0: the field of the alive counter
 
 
 class Pipeline:
@@ -157,18 +168,25 @@ class Pipeline:
         self.stats = PipelineStats()
         self.names = tuple(v.name for v in config.variables)
 
-        # sample table: newest accepted sample of each lane
-        self.values = np.full((n, 4), np.nan)
-        self.validity = np.zeros((n, 4), dtype=bool)
-        self.t_last = np.full((n, 4), -np.inf)
+        # sample table: newest accepted sample of each lane; each (n, 4) array is a view
+        # of a flat buffer that feed() writes by lane index 4 * variable + lane
+        self._values_buf = array("d", [math.nan] * (4 * n))
+        self._validity_buf = array("B", bytes(4 * n))
+        self._t_last_buf = array("d", [-math.inf] * (4 * n))
+        self._t_valid_buf = array("d", [-math.inf] * (4 * n))
+        self._fresh_buf = array("B", bytes(4 * n))
+        self.values = np.frombuffer(self._values_buf, dtype=np.float64).reshape(n, 4)
+        self.validity = np.frombuffer(self._validity_buf, dtype=np.bool_).reshape(n, 4)
+        self.t_last = np.frombuffer(self._t_last_buf, dtype=np.float64).reshape(n, 4)
+        self.t_valid = np.frombuffer(self._t_valid_buf, dtype=np.float64).reshape(n, 4)
+        self.fresh = np.frombuffer(self._fresh_buf, dtype=np.bool_).reshape(n, 4)
         # the newest decoded validity of each lane; +inf (never stale) for a lane that
         # has no validity signal, which then counts as valid whenever its value is fresh
         no_validity = np.array(
             [[s.validity is None for s in v.sensors] for v in config.variables], dtype=bool
         ).reshape(n, 4)
-        self.t_valid = np.where(no_validity, np.inf, -np.inf)
+        self.t_valid[no_validity] = np.inf
         self.validity[no_validity] = True
-        self.fresh = np.zeros((n, 4), dtype=bool)
         self.timeout = np.array([[s.timeout_s for s in v.sensors] for v in config.variables])
         self._n_fresh = 0
         self._n_lanes = 4 * n
@@ -180,6 +198,7 @@ class Pipeline:
         self._expiry = np.full((n, 4), -math.inf)
         self._dead: np.ndarray | None = None
         self._n_dead = 0
+        self._dead_list: list[bool] = []  # _dead flat, for feed()
         self._n_covered = 0
         self._alive_until = math.inf
         self._exact = False  # _alive_until is the earliest expiry, not a bound below it
@@ -192,6 +211,8 @@ class Pipeline:
         self.e2e_verdict = np.zeros((n, 4), dtype=np.int8)
         self._e2e_prev = np.zeros((n, 4), dtype=np.int8)
         self.e2e_counts = np.zeros((n, 4, len(Reason)), dtype=np.int64)
+        self._e2e_verdict_flat = self.e2e_verdict.reshape(-1)  # views, by lane index
+        self._e2e_counts_flat = self.e2e_counts.reshape(4 * n, len(Reason))
         self._reset_decisions: list[ResetDecision] = []  # decided since the last step
         self.bus_off = False  # the controller reported bus-off and has not recovered
         self._bus_off_seen = False  # ... at some point since the last status frame
@@ -217,8 +238,8 @@ class Pipeline:
 
     # -- construction ------------------------------------------------------------
     def _build_routes(self) -> dict[int, _Route]:
-        values: dict[int, list[tuple[int, int, str]]] = {}
-        validities: dict[int, list[tuple[int, int, str, frozenset[int]]]] = {}
+        values: dict[int, list[tuple[int, str]]] = {}
+        validities: dict[int, list[tuple[int, str, frozenset[int]]]] = {}
         resets: dict[int, dict[str, list[int]]] = {}
         conditions: dict[int, list[tuple[str, int]]] = {}
         messages: dict[int, Any] = {}
@@ -233,13 +254,13 @@ class Pipeline:
         for v, var in enumerate(self.config.variables):
             for i, sensor in enumerate(var.sensors):
                 key = route(sensor.message)
-                values.setdefault(key, []).append((v, i, sensor.value))
+                values.setdefault(key, []).append((4 * v + i, sensor.value))
                 if sensor.e2e is not None:
                     protected[key] = sensor.e2e
                 ref = sensor.validity
                 if ref is not None:
                     ok = frozenset(sensor.valid_values)
-                    validities.setdefault(route(ref.message), []).append((v, i, ref.signal, ok))
+                    validities.setdefault(route(ref.message), []).append((4 * v + i, ref.signal, ok))
             for r in var.reset:
                 key = route(r.message)
                 resets.setdefault(key, {}).setdefault(r.signal, []).append(v)
@@ -257,15 +278,33 @@ class Pipeline:
                     raise ConfigError(f"{self.config.source}: {problems[0][0]}: {problems[0][1]}")
                 checker = E2EChecker(profile, msg.length)
                 counter = spec.counter if profile.profile == 0 else None
+            # every signal this id feeds, once each, in a fixed order
+            fields: dict[str, int] = {}
+            for name in (
+                *(name for _, name in values.get(key, ())),
+                *(name for _, name, _ok in validities.get(key, ())),
+                *(name for name, _ in conditions.get(key, ())),
+                *resets.get(key, {}),
+                *((counter,) if counter is not None else ()),
+            ):
+                fields.setdefault(name, len(fields))
+            decode, fast = codec.values_decoder(msg, tuple(fields))
             routes[key] = _Route(
                 message=msg,
                 length=msg.length,
-                values=tuple(values.get(key, ())),
-                validities=tuple(validities.get(key, ())),
-                resets=tuple((s, tuple(vs)) for s, vs in resets.get(key, {}).items()),
-                conditions=tuple(conditions.get(key, ())),
+                fields=tuple(fields),
+                decode=decode,
+                fast=fast,
+                values=tuple((j, fields[name]) for j, name in values.get(key, ())),
+                validities=tuple(
+                    (j, fields[name], ok) for j, name, ok in validities.get(key, ())
+                ),
+                resets=tuple(
+                    (s, fields[s], tuple(vs)) for s, vs in resets.get(key, {}).items()
+                ),
+                conditions=tuple((fields[name], c) for name, c in conditions.get(key, ())),
                 e2e=checker,
-                e2e_counter=counter,
+                e2e_counter=fields[counter] if counter is not None else None,
             )
         return routes
 
@@ -328,9 +367,7 @@ class Pipeline:
             st.bad_length += 1
             return
         try:
-            decoded = route.message.decode(
-                bytes(data), decode_choices=False, scaling=True, allow_excess=False
-            )
+            decoded = route.decode(data)
         except Exception:  # cantools raises DecodeError, ValueError, bitstruct errors...
             st.undecodable += 1
             return
@@ -338,41 +375,46 @@ class Pipeline:
         self.bus_off = False  # frames arrive: the controller is bus-on
         verdict: str | None = None
         reason = 0
-        if route.e2e is not None:
+        e2e = route.e2e
+        if e2e is not None:
             if route.e2e_counter is not None:
-                reason = route.e2e.check_counter(int(decoded.get(route.e2e_counter, -1)))
+                counter = decoded[route.e2e_counter]
+                reason = e2e.check_counter(int(counter if counter is not None else -1))
             else:
-                reason = route.e2e.check(data)
+                reason = e2e.check(data)
             verdict = REASONS[reason]
             if reason:
                 st.e2e_failures += 1
-        # .get: a multiplexed message carries only the signals its multiplexer selects
-        for v, i, name in route.values:
-            x = decoded.get(name)
+        # None: a multiplexed message carries only the signals its multiplexer selects
+        values, t_last, fresh = self._values_buf, self._t_last_buf, self._fresh_buf
+        for j, k in route.values:
+            x = decoded[k]
             if x is None:
                 continue
-            self.values[v, i] = x
-            if route.e2e is not None:  # a failed check: this sample is invalid (step)
-                self.e2e_verdict[v, i] = reason
-                self.e2e_counts[v, i, reason] += 1
-            self.t_last[v, i] = t
-            if not self.fresh[v, i]:
-                self.fresh[v, i] = True
+            values[j] = x
+            if e2e is not None:  # a failed check: this sample is invalid (step)
+                self._e2e_verdict_flat[j] = reason
+                self._e2e_counts_flat[j, reason] += 1
+            t_last[j] = t
+            if not fresh[j]:
+                fresh[j] = True
                 self._n_fresh += 1
-                if self._dead is not None and (self._n_dead == 0 or not self._dead[v, i]):
+                if self._dead is not None and (self._n_dead == 0 or not self._dead_list[j]):
                     self._n_covered += 1
-        for v, i, name, ok in route.validities:
-            q = decoded.get(name)
-            if q is None:
-                continue
-            self.validity[v, i] = q in ok
-            self.t_valid[v, i] = t
-        for signal, c in route.conditions:
-            q = decoded.get(signal)
+        if route.validities:
+            validity, t_valid = self._validity_buf, self._t_valid_buf
+            for j, k, ok in route.validities:
+                q = decoded[k]
+                if q is None:
+                    continue
+                validity[j] = q in ok
+                t_valid[j] = t
+        for k, c in route.conditions:
+            q = decoded[k]
             if q is not None:
                 self.reset_gate.condition(c, q, t)
-        for signal, variables in route.resets:
-            level = decoded.get(signal)
+        for signal, k, variables in route.resets:
+            level = decoded[k]
             if level is None:
                 continue
             decided = self.reset_gate.level(
@@ -478,6 +520,7 @@ class Pipeline:
         self._expiry = np.where(never, self._t_start, self.t_last) + self.timeout
         self._dead = dead = self._expiry < self._t_step
         self._n_dead = int(np.count_nonzero(dead))
+        self._dead_list = dead.ravel().tolist()
         self._n_covered = int(np.count_nonzero(self.fresh | dead))
         expected = self._expiry[~dead]
         self._alive_until = float(expected.min()) if expected.size else math.inf
