@@ -31,6 +31,7 @@ from typing import Any
 import can
 import numpy as np
 from cantools.database.can import Message
+from cantools.database.conversion import BaseConversion
 
 #: a function raw-values dict -> payload
 Pack = Callable[[Mapping[str, Any]], bytes]
@@ -104,9 +105,13 @@ def signal_unpacker(message: Message, names: Sequence[str]) -> Unpack | None:
             if sig.is_signed:
                 half = 1 << (sig.length - 1)
                 expr = f"(({expr}) ^ {half}) - {half}"
-            scale, offset = sig.conversion.scale, sig.conversion.offset
+            # the arithmetic cantools does: that of the conversion its factory makes of the
+            # scale and offset (a signal with choices scales through one such, too)
+            conv = sig.conversion
+            conv = BaseConversion.factory(scale=conv.scale, offset=conv.offset, is_float=False)
+            scale, offset = conv.scale, conv.offset
             lines.append(f"    r{k} = {expr}")
-            if type(scale) is int and type(offset) is int and scale == 1 and offset == 0:
+            if scale == 1 and offset == 0:  # the identity: the raw int
                 outs.append(f"r{k}")
             else:
                 env[f"k{k}"], env[f"o{k}"] = scale, offset

@@ -308,6 +308,12 @@ class Pipeline:
             )
         return routes
 
+    @property
+    def decode_paths(self) -> dict[str, str]:
+        """Input message name -> how its frames are decoded: ``fast`` (the shortcut of
+        :func:`gateway.codec.values_decoder`) or ``cantools``."""
+        return {r.message.name: "fast" if r.fast else "cantools" for r in self._routes.values()}
+
     def _build_protectors(self) -> dict[int, E2EProtector]:
         """Output frame id -> the protector of a variable whose output has ``e2e``."""
         out = {}
