@@ -116,9 +116,13 @@ def signal_unpacker(message: Message, names: Sequence[str]) -> Unpack | None:
             else:
                 env[f"k{k}"], env[f"o{k}"] = scale, offset
                 outs.append(f"r{k} * k{k} + o{k}")
-        head = [f'    {w} = _from(data, "{"little" if w == "le" else "big"}")' for w in sorted(orders)]
-        src = "def unpack(data):\n" + "\n".join(head + lines) + f"\n    return ({', '.join(outs)},)\n"
-        exec(src, env)  # noqa: S102 - only numbers of our own are in the source
+        head = [
+            f'    {w} = _from(data, "{"little" if w == "le" else "big"}")' for w in sorted(orders)
+        ]
+        src = (
+            "def unpack(data):\n" + "\n".join(head + lines) + f"\n    return ({', '.join(outs)},)\n"
+        )
+        exec(src, env)  # only numbers of our own are in the source
         fast: Unpack = env["unpack"]
         slow = _cantools_values(message, names)
         for probe in decode_probes(length):

@@ -2,15 +2,16 @@
 
 All bit packing goes through cantools, or through the fast paths of
 :mod:`gateway._fastpath` where those are proven equal to it when they are built
-(input frames: :func:`values_decoder`; output frames: :class:`OutputEncoder`). Values are checked here, before
-cantools sees them: every value is converted to the signal's raw integer and
-clamped to both the bit width and the DBC's ``[min|max]`` (a clamp is counted,
-never silent), NaN is replaced by the last good value (and counted). Only then
-is the message packed, with ``scaling=False``: the raw integers are already
-inside their bit width, so nothing can overflow into a neighbouring signal
-(cantools #786) and cantools' own per-call ``strict`` checks, which cost more
-than the rest of a cycle's encoding, would only repeat ours (the tests run the
-strict check on the same data to prove it).
+(input frames: :func:`values_decoder`; output frames: :class:`OutputEncoder`).
+Values are checked here, before cantools sees them: every value is converted to
+the signal's raw integer and clamped to both the bit width and the DBC's
+``[min|max]`` (a clamp is counted, never silent), NaN is replaced by the last
+good value (and counted). Only then is the message packed, with
+``scaling=False``: the raw integers are already inside their bit width, so
+nothing can overflow into a neighbouring signal (cantools #786) and cantools'
+own per-call ``strict`` checks, which cost more than the rest of a cycle's
+encoding, would only repeat ours (the tests run the strict check on the same
+data to prove it).
 
 Decoding always passes ``decode_choices=False`` (numbers, never
 ``NamedSignalValue``) and checks the payload length first.

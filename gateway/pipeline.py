@@ -7,15 +7,12 @@ is always the caller's clock (monotonic live, the log's time in replay), never
 ``msg.timestamp``: on socketcan that is the kernel's wall-clock receive time,
 which cannot be compared with a monotonic clock.
 
-Cost per frame: one dict lookup by (id, id type) and one decode of the signals
-the frame feeds (:func:`gateway.codec.values_decoder`: shifts and masks proven
-equal to cantools' decode when the route is built, else cantools' decode); the
-route of every input id (which lanes, which signals) is built once here. The
-sample table is numpy arrays for the step, written per frame through flat
-``array.array`` buffers they are views of (an item write there costs half of a
-numpy item write, and nothing has to be copied between the two). Nothing the bus delivers can raise out of :meth:`feed`: bad
-frames are counted in :class:`PipelineStats` and leave the sensor's previous
-sample in place (it then ages into its timeout, i.e. a missing sample).
+Per frame: one dict lookup by (id, id type), the decode of the signals the frame
+feeds (:func:`gateway.codec.values_decoder`) and their writes into the sample
+table by lane index; the route of every input id is built once here. Nothing
+the bus delivers can raise out of :meth:`feed`: bad frames are counted in
+:class:`PipelineStats` and leave the sensor's previous sample in place (it then
+ages into its timeout, i.e. a missing sample).
 
 Sensor timeout: at ``step(t)`` a lane whose newest accepted frame is older than
 its ``timeout_s`` (``t - t_last > timeout_s``), or that never sent one, has
@@ -169,7 +166,8 @@ class Pipeline:
         self.names = tuple(v.name for v in config.variables)
 
         # sample table: newest accepted sample of each lane; each (n, 4) array is a view
-        # of a flat buffer that feed() writes by lane index 4 * variable + lane
+        # of a flat array.array that feed() writes by lane index 4 * variable + lane (an
+        # item write costs half of a numpy one; the step reads the arrays, no copy between)
         self._values_buf = array("d", [math.nan] * (4 * n))
         self._validity_buf = array("B", bytes(4 * n))
         self._t_last_buf = array("d", [-math.inf] * (4 * n))
@@ -260,7 +258,9 @@ class Pipeline:
                 ref = sensor.validity
                 if ref is not None:
                     ok = frozenset(sensor.valid_values)
-                    validities.setdefault(route(ref.message), []).append((4 * v + i, ref.signal, ok))
+                    validities.setdefault(route(ref.message), []).append(
+                        (4 * v + i, ref.signal, ok)
+                    )
             for r in var.reset:
                 key = route(r.message)
                 resets.setdefault(key, {}).setdefault(r.signal, []).append(v)
@@ -296,12 +296,8 @@ class Pipeline:
                 decode=decode,
                 fast=fast,
                 values=tuple((j, fields[name]) for j, name in values.get(key, ())),
-                validities=tuple(
-                    (j, fields[name], ok) for j, name, ok in validities.get(key, ())
-                ),
-                resets=tuple(
-                    (s, fields[s], tuple(vs)) for s, vs in resets.get(key, {}).items()
-                ),
+                validities=tuple((j, fields[name], ok) for j, name, ok in validities.get(key, ())),
+                resets=tuple((s, fields[s], tuple(vs)) for s, vs in resets.get(key, {}).items()),
                 conditions=tuple((fields[name], c) for name, c in conditions.get(key, ())),
                 e2e=checker,
                 e2e_counter=fields[counter] if counter is not None else None,

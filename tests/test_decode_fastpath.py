@@ -36,9 +36,7 @@ FIXTURE_CONFIGS = [
     *sorted((ROOT / "tests" / "fixtures" / "dbc").glob("*.yaml")),
 ]
 EXAMPLES = int(os.environ.get("QUADVOTE_FUZZ_EXAMPLES", "150"))
-FUZZ = settings(
-    max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow]
-)
+FUZZ = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def _db(path: Path) -> Any:
