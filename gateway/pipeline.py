@@ -39,7 +39,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from array import array
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from operator import attrgetter
 from typing import Any, NamedTuple
@@ -135,7 +135,7 @@ class _Route:
     message: Any  # cantools Message
     length: int
     fields: tuple[str, ...]  # the signals decoded
-    decode: Any  # payload -> values of ``fields`` (gateway.codec.values_decoder)
+    decode: Callable[[bytes | bytearray], Sequence[Any]]  # payload -> values of ``fields``
     fast: bool  # decode is the fast path (gateway._fastpath.signal_unpacker)
     values: tuple[tuple[int, int], ...]  # (lane, field of its value)
     validities: tuple[tuple[int, int, frozenset[int]], ...]  # (lane, field, valid raws)

@@ -59,6 +59,7 @@ class ReplaySummary:
     frames_per_id: dict[str, int] = field(default_factory=dict)
     unknown_ids: dict[str, int] = field(default_factory=dict)
     pipeline: dict[str, int] = field(default_factory=dict)
+    decode: dict[str, str] = field(default_factory=dict)  # input message -> fast | cantools
     stepping: dict[str, Any] = field(default_factory=dict)
     never_seen: list[str] = field(default_factory=list)
     events: int = 0
@@ -87,6 +88,12 @@ class ReplaySummary:
                 "config does not use: "
                 + ", ".join(f"{k} ({n})" for k, n in top)
                 + (f" and {more} more" if more else "")
+            )
+        slow = [k for k, v in self.decode.items() if v != "fast"]
+        if slow:
+            out.append(
+                f"  input decode: {len(slow)} of {len(self.decode)} input messages through "
+                f"cantools' decode (not on the fast path): {', '.join(slow)}"
             )
         below = {k: v for k, v in self.quality_below_4_s.items() if v > 0}
         if below:
@@ -276,6 +283,7 @@ def replay(
             if k not in known
         }
         summary.pipeline = pipeline.stats.as_dict()
+        summary.decode = pipeline.decode_paths
         summary.stepping = stepper.stats.counters()
         summary.quality_below_4_s = stepper.quality_below_4_s()
         summary.never_seen = never_seen(pipeline)

@@ -9,6 +9,7 @@ bad frames as a pipeline on cantools' decode alone).
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -331,3 +332,28 @@ def test_the_pipeline_on_the_fast_path_equals_it_on_cantools(
         assert [bytes(f.data) for f in ra.frames] == [bytes(f.data) for f in rb.frames]
 
     check()
+
+
+def test_a_replay_names_the_inputs_not_on_the_fast_path(tmp_path: Path, capsys: Any) -> None:
+    from gateway.cli import main
+    from gateway.logs.write import LogWriter
+
+    config = ROOT / "tests" / "fixtures" / "dbc" / "multiplex_2.yaml"
+    db = load_config_dbc(load_config(config))
+    msg = db.get_message_by_name("Extended")
+    pages = [
+        {"S0": 0, "S1": 0, "S2": 0, "S3": 7, "S6": 1, "S7": 3},
+        {"S0": 1, "S5": 9, "S6": 2, "S8": 0},
+    ]
+    log = tmp_path / "mux.asc"
+    with LogWriter(log, "asc") as w:
+        for k in range(40):
+            data = msg.encode(pages[k % 2], strict=False)
+            frame = can.Message(arbitration_id=msg.frame_id, is_extended_id=True, data=data)
+            w.write(frame, 0.01 * k)
+    assert main(["replay", str(log), "-c", str(config), "-o", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    summary = json.loads((tmp_path / "out" / "mux.summary.json").read_text())
+    assert summary["decode"]["Extended"] == "cantools"
+    assert "through cantools' decode (not on the fast path): Extended" in out
+    assert summary["pipeline"]["accepted"] == 40
