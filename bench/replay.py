@@ -124,7 +124,8 @@ REPLAY = (
     "from gateway.cli import main\n"
     "t = time.perf_counter()\n"
     "rc = main(sys.argv[1:])\n"
-    "print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    "ru = resource.getrusage(resource.RUSAGE_SELF)\n"
+    "print(time.perf_counter() - t, ru.ru_maxrss, ru.ru_utime + ru.ru_stime)\n"
     "sys.exit(rc)\n"
 )
 
@@ -151,6 +152,39 @@ STAGES = (
 )
 
 
+#: the per-frame budget, in CPU seconds of one child (the load changes wall time, not this):
+#: python-can's reader, quadvote's, then on the first BUDGET_FRAMES frames held in memory
+#: the pipeline's feed (decode and sample table), the stepping core around it (ready, the
+#: steps: bank step, encode, events), and the output log's writer on the input frames
+BUDGET_FRAMES = 400_000
+BUDGET = (
+    "import itertools, os, sys, tempfile, time\n"
+    "import can\n"
+    "from gateway.builder import load\n"
+    "from gateway.logs import read_logs\n"
+    "from gateway.logs.write import LogWriter\n"
+    "from gateway.stepper import Stepper\n"
+    "log, config, n = sys.argv[1], sys.argv[2], int(sys.argv[3])\n"
+    "cpu = time.process_time\n"
+    "t = cpu(); k = sum(1 for _ in itertools.islice(can.LogReader(log), n)); floor = cpu() - t\n"
+    "t = cpu(); frames = list(itertools.islice(read_logs([log]), n)); read = cpu() - t\n"
+    "gw = load(config)\n"
+    "t = cpu()\n"
+    "for msg, ts in frames: gw.pipeline.feed(msg, ts)\n"
+    "feed = cpu() - t\n"
+    "gw = load(config)\n"
+    "stepper = Stepper(gw.pipeline, gw.settings, frames[0][1] - gw.settings.period_s / 2)\n"
+    "t = cpu(); steps = sum(1 for _ in stepper.run(frames)); run = cpu() - t\n"
+    "fmt = log.rsplit('.', 1)[1]\n"
+    "with tempfile.TemporaryDirectory() as d:\n"
+    "    with LogWriter(os.path.join(d, 'out.' + fmt), fmt) as w:\n"
+    "        t = cpu()\n"
+    "        for msg, ts in frames: w.write(msg, ts)\n"
+    "        write = cpu() - t\n"
+    "print(k, floor, read, feed, run, write, steps)\n"
+)
+
+
 def child(argv: list[str]) -> tuple[float, str]:
     """Run ``argv``; (wall seconds, stdout)."""
     t = time.perf_counter()
@@ -170,6 +204,7 @@ class Result:
     floor_fps: float
     replay_fps: float
     rss_kib: int
+    cpu_s: float  # the replay child's CPU time (start-up included)
 
     @property
     def ratio(self) -> float:
@@ -186,12 +221,14 @@ def measure(log: Path, config: Path, work: Path) -> Result:
         [sys.executable, "-c", REPLAY, "replay", str(log), "-c", str(config), "-o", str(outdir),
          "--no-progress"]
     )  # fmt: skip
-    replay_s, rss = out.splitlines()[-1].split()
+    replay_s, rss, cpu_s = out.splitlines()[-1].split()
     shutil.rmtree(outdir, ignore_errors=True)
     fmt = log.suffix[1:]
     n_vars = len(yaml.safe_load(config.read_text())["variables"])
     seconds = float(log.stem.rsplit("-", 1)[1].rstrip("s"))
-    return Result(fmt, n_vars, seconds, n, n / float(read_s), n / float(replay_s), int(rss))
+    return Result(
+        fmt, n_vars, seconds, n, n / float(read_s), n / float(replay_s), int(rss), float(cpu_s)
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -222,7 +259,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(
                     f"  {fmt} {n_vars:2d} vars {seconds / 60:5.1f} min: {r.frames} frames, floor "
                     f"{r.floor_fps / 1e3:6.1f} k/s, replay {r.replay_fps / 1e3:6.1f} k/s "
-                    f"({r.ratio:.2f} of the floor), peak RSS {r.rss_kib / 1024:.0f} MiB",
+                    f"({r.ratio:.2f} of the floor), peak RSS {r.rss_kib / 1024:.0f} MiB, replay "
+                    f"CPU {r.cpu_s * 1e6 / r.frames:.2f} us a frame",
                     flush=True,
                 )
     if args.breakdown:
@@ -238,6 +276,24 @@ def main(argv: list[str] | None = None) -> int:
                 f"{int(n) / float(read_s) / 1e3:.1f} k; reader + decode + stepping core + "
                 f"bank step + encode, no outputs {int(n) / float(step_s) / 1e3:.1f} k; "
                 f"the whole replay {floor.replay_fps / 1e3:.1f} k",
+                flush=True,
+            )
+    if args.breakdown:
+        config = config_for(16, args.cache)
+        for fmt in args.formats.split(","):
+            log = generate(config, long_s, fmt, args.cache, short_s)
+            _, out = child(
+                [sys.executable, "-c", BUDGET, str(log), str(config), str(BUDGET_FRAMES)]
+            )
+            k, *cpu, steps = out.split()
+            floor, read, feed, run, write = (float(x) * 1e6 / int(k) for x in cpu)
+            print(
+                f"  {fmt} 16 vars, CPU us per frame over {int(k)} frames "
+                f"({int(k) / int(steps):.1f} frames a step): python-can's reader {floor:.2f}; "
+                f"quadvote's reader {read:.2f}; "
+                f"feed (decode, sample table) {feed:.2f}; stepping core with the steps (ready, "
+                f"bank step, encode, events) {run - feed:.2f} more; output log writer on the "
+                f"input frames {write:.2f}",
                 flush=True,
             )
     print(f"\nsummary (one run each; load average now {os.getloadavg()[0]:.2f})")
