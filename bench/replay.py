@@ -13,6 +13,10 @@ shifted by ten minutes (cached under ``--cache``). Then, in the same run:
 * the target ratios: replay / floor with 16 variables (target >= 0.5), and the peak
   RSS of the one-hour replay / the ten-minute one (target <= 1.10).
 
+``--breakdown`` also times the stages with 16 variables: the readers alone, the
+stepping without outputs, and the CPU time per frame of each part of the per-frame
+path (the budget docs/benchmarks.md compares with the floor).
+
 ``--quick`` uses 2 minutes and 20 seconds instead (a smoke run, not the figures).
 """
 
