@@ -40,9 +40,9 @@ if sys.path and Path(sys.path[0]).resolve() == ROOT / "bench":
 BENCH16 = ROOT / "tests" / "fixtures" / "bench16.yaml"
 FLOOR = (
     "import can, sys, time\n"
-    "t = time.perf_counter()\n"
+    "t, c = time.perf_counter(), time.process_time()\n"
     "n = sum(1 for _ in can.LogReader(sys.argv[1]))\n"
-    "print(n, time.perf_counter() - t)\n"
+    "print(n, time.perf_counter() - t, time.process_time() - c)\n"
 )
 
 
@@ -208,7 +208,13 @@ class Result:
     floor_fps: float
     replay_fps: float
     rss_kib: int
+    floor_cpu_s: float  # the floor child's CPU time (the read alone)
     cpu_s: float  # the replay child's CPU time (start-up included)
+
+    @property
+    def cpu_ratio(self) -> float:
+        """replay / floor in CPU time: what the load changes least."""
+        return self.floor_cpu_s / self.cpu_s
 
     @property
     def ratio(self) -> float:
@@ -217,7 +223,7 @@ class Result:
 
 def measure(log: Path, config: Path, work: Path) -> Result:
     _, out = child([sys.executable, "-c", FLOOR, str(log)])
-    frames, read_s = out.split()
+    frames, read_s, floor_cpu_s = out.split()
     n = int(frames)
     outdir = work / log.stem
     shutil.rmtree(outdir, ignore_errors=True)
@@ -231,8 +237,9 @@ def measure(log: Path, config: Path, work: Path) -> Result:
     n_vars = len(yaml.safe_load(config.read_text())["variables"])
     seconds = float(log.stem.rsplit("-", 1)[1].rstrip("s"))
     return Result(
-        fmt, n_vars, seconds, n, n / float(read_s), n / float(replay_s), int(rss), float(cpu_s)
-    )
+        fmt, n_vars, seconds, n, n / float(read_s), n / float(replay_s), int(rss),
+        float(floor_cpu_s), float(cpu_s),
+    )  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -263,8 +270,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(
                     f"  {fmt} {n_vars:2d} vars {seconds / 60:5.1f} min: {r.frames} frames, floor "
                     f"{r.floor_fps / 1e3:6.1f} k/s, replay {r.replay_fps / 1e3:6.1f} k/s "
-                    f"({r.ratio:.2f} of the floor), peak RSS {r.rss_kib / 1024:.0f} MiB, replay "
-                    f"CPU {r.cpu_s * 1e6 / r.frames:.2f} us a frame",
+                    f"({r.ratio:.2f} of the floor), peak RSS {r.rss_kib / 1024:.0f} MiB; CPU us a "
+                    f"frame: floor {r.floor_cpu_s * 1e6 / r.frames:.2f}, replay "
+                    f"{r.cpu_s * 1e6 / r.frames:.2f} ({r.cpu_ratio:.2f})",
                     flush=True,
                 )
     if args.breakdown:
@@ -302,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
             )
     print(f"\nsummary (one run each; load average now {os.getloadavg()[0]:.2f})")
     print(f"{'format':6} {'vars':>4} {'floor k/s':>10} {'replay k/s':>10} {'ratio':>6} "
-          f"{'RSS long':>9} {'RSS short':>9} {'RSS ratio':>9}")  # fmt: skip
+          f"{'CPU ratio':>9} {'RSS long':>9} {'RSS short':>9} {'RSS ratio':>9}")  # fmt: skip
     for r in results:
         if r.seconds != long_s:
             continue
@@ -311,8 +319,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(
             f"{r.fmt:6} {r.n_vars:4d} {r.floor_fps / 1e3:10.1f} {r.replay_fps / 1e3:10.1f} "
-            f"{r.ratio:6.2f} {r.rss_kib / 1024:8.0f}M {short.rss_kib / 1024:8.0f}M "
-            f"{r.rss_kib / short.rss_kib:9.3f}"
+            f"{r.ratio:6.2f} {r.cpu_ratio:9.2f} {r.rss_kib / 1024:8.0f}M "
+            f"{short.rss_kib / 1024:8.0f}M {r.rss_kib / short.rss_kib:9.3f}"
         )
     return 0
 
