@@ -35,9 +35,15 @@ import time
 from collections import Counter
 from pathlib import Path
 
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - mutmut brings tomli there
+    import tomli as tomllib
+
 ROOT = Path(__file__).resolve().parents[1]
 MUTANTS = ROOT / "mutants"
 EQUIVALENTS_DOC = ROOT / "docs" / "voter.md"
+VERIFIED = MUTANTS / "verified.json"
 
 #: mutmut's exit codes, as ``mutmut.stats.status_by_exit_code`` names them
 STATUS = {1: "killed", 3: "killed", -11: "killed", -9: "killed", 0: "survived",
@@ -101,14 +107,70 @@ def documented_equivalents() -> dict[str, str]:
     return found
 
 
+def _mutmut_config() -> dict[str, list[str]]:
+    with (ROOT / "pyproject.toml").open("rb") as f:
+        table: dict[str, list[str]] = tomllib.load(f)["tool"]["mutmut"]
+    return table
+
+
+def verify() -> int:
+    """Run every unexplained survivor of the last run against the tests as they are now.
+
+    A test added to kill a survivor changes a test file, and mutmut then forgets the
+    verdicts of every function that file's tests cover (nearly all of the voter): the
+    whole run again. Instead this copies the mutated tree of the last run with the
+    current tests/ and runs mutmut's test selection once per survivor, the mutant
+    switched on as mutmut switches it (``MUTANT_UNDER_TEST``); the verdicts go to
+    ``mutants/verified.json`` and ``--report`` counts a mutant killed there as killed.
+    """
+    res = results()
+    if not res:
+        print("no mutmut results under mutants/: run without --verify first", file=sys.stderr)
+        return 2
+    equivalents = documented_equivalents()
+    survivors = [
+        k for s in res.values() for k, st in s.items() if st == "survived" and k not in equivalents
+    ]
+    cfg = _mutmut_config()
+    args = [*cfg.get("pytest_add_cli_args", []), *cfg["pytest_add_cli_args_test_selection"]]
+    ignore = shutil.ignore_patterns("__pycache__")
+    verdicts: dict[str, str] = {}
+    with tempfile.TemporaryDirectory(prefix="quadvote-verify-") as tmp:
+        tree = Path(tmp)
+        for name in ("gateway", "config", "docs", "dbc"):
+            shutil.copytree(MUTANTS / name, tree / name, ignore=ignore)
+        shutil.copytree(ROOT / "tests", tree / "tests", ignore=ignore)
+        shutil.copy2(ROOT / "pyproject.toml", tree / "pyproject.toml")
+
+        def run(mutant: str) -> int:
+            env = {**os.environ, "PYTHONPATH": str(tree), "MUTANT_UNDER_TEST": mutant}
+            cmd = ["nice", "-n", "19", sys.executable, "-m", "pytest", "-x", "-q", *args]
+            return subprocess.run(cmd, cwd=tree, env=env, capture_output=True).returncode
+
+        if run("") != 0:
+            print("the test selection fails on the unmutated tree: no verdict", file=sys.stderr)
+            return 2
+        for k in survivors:
+            rc = run(k)
+            verdicts[k] = {0: "survived", 1: "killed"}.get(rc, f"exit {rc}")
+            print(f"{verdicts[k]:<9} {k}", flush=True)
+    VERIFIED.write_text(json.dumps(verdicts, indent=1, sort_keys=True) + "\n")
+    left = [k for k, v in verdicts.items() if v != "killed"]
+    print(
+        f"{len(verdicts) - len(left)} of {len(verdicts)} survivors killed by the tests as they are"
+    )
+    return 1 if left else 0
+
+
 def report() -> int:
     res = results()
     if not res:
         print("no mutmut results under mutants/: run without --report first", file=sys.stderr)
         return 2
     equivalents = documented_equivalents()
-    print(f"{'module':<14} {'killed':>7} {'total':>6} {'score':>7} {'survived':>9} "
-          f"{'equivalent':>11} {'no tests':>9} {'other':>6}")  # fmt: skip
+    verified = json.loads(VERIFIED.read_text()) if VERIFIED.exists() else {}
+    cols = ("mutants", "checked", "killed", "later", "equivalent", "survived", "no tests", "other")
+    print(f"{'module':<14} " + " ".join(f"{c:>10}" for c in cols) + f" {'score':>7}")
     totals: Counter[str] = Counter()
     unexplained: list[str] = []
     for module, statuses in res.items():
@@ -116,23 +178,26 @@ def report() -> int:
             continue
         c = Counter(statuses.values())
         survivors = [k for k, s in statuses.items() if s == "survived"]
-        equiv = [k for k in survivors if k in equivalents]
-        unexplained += [k for k in survivors if k not in equivalents]
-        other = len(statuses) - c["killed"] - c["survived"] - c["no tests"]
-        total = len(statuses)
-        print(f"{module:<14} {c['killed']:>7} {total:>6} {c['killed'] / total:>7.1%} "
-              f"{c['survived']:>9} {len(equiv):>11} {c['no tests']:>9} {other:>6}")  # fmt: skip
-        totals.update(c)
-        totals["total"] += total
-        totals["equivalent"] += len(equiv)
-    t = totals["total"]
-    score = totals["killed"] / t
-    print(f"{'all':<14} {totals['killed']:>7} {t:>6} {score:>7.1%} {totals['survived']:>9} "
-          f"{totals['equivalent']:>11} {totals['no tests']:>9}")  # fmt: skip
-    killable = t - totals["equivalent"]
+        later = [k for k in survivors if verified.get(k) == "killed"]
+        equiv = [k for k in survivors if k in equivalents and k not in later]
+        left = [k for k in survivors if k not in equivalents and k not in later]
+        unexplained += left
+        row = Counter(
+            mutants=len(statuses),
+            checked=len(statuses) - c["not checked"],
+            killed=c["killed"],
+            later=len(later),
+            equivalent=len(equiv),
+            survived=len(left),
+        )
+        row["no tests"] = c["no tests"]
+        row["other"] = row["checked"] - c["killed"] - c["survived"] - c["no tests"]
+        totals.update(row)
+        print(f"{module:<14} " + " ".join(f"{row[k]:>10}" for k in cols) + f" {_score(row):>7}")
+    print(f"{'all':<14} " + " ".join(f"{totals[k]:>10}" for k in cols) + f" {_score(totals):>7}")
     print(
-        f"killed / (total - equivalent) = {totals['killed']} / {killable}"
-        f" = {totals['killed'] / killable:.1%}"
+        "score = (killed + killed later) / (checked - equivalent);"
+        f" not checked: {totals['mutants'] - totals['checked']}"
     )
     stale = sorted(set(equivalents) - {k for s in res.values() for k in s})
     if stale:
@@ -143,6 +208,11 @@ def report() -> int:
             print("  ", k)
         return 1
     return 0
+
+
+def _score(row: Counter[str]) -> str:
+    killable = row["checked"] - row["equivalent"]
+    return f"{(row['killed'] + row['later']) / killable:.1%}" if killable else "-"
 
 
 # -- the twelve hand-made mutants ------------------------------------------------------------
@@ -251,10 +321,16 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--report", action="store_true", help="only the score of the last run")
     ap.add_argument("--hand", action="store_true", help="the twelve hand-made mutants")
+    ap.add_argument(
+        "--verify", action="store_true", help="the last run's survivors against today's tests"
+    )
     ap.add_argument("--children", type=int, default=2, help="mutmut workers (default 2)")
     args = ap.parse_args()
     if args.hand:
         return hand()
+    if args.verify:
+        rc = verify()
+        return rc if rc == 2 else report()
     if not args.report:
         rc = run_mutmut(args.children)
         if rc not in (0, 1):

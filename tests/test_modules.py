@@ -557,10 +557,12 @@ def test_frozen_when_no_signal():
     assert (tr.voted[13:] == tr.voted[12]).all()
 
 
-@pytest.mark.req("R-2.5-1")
-def test_sorting_network_matches_sort():
+@pytest.mark.req("R-2.5-1", "R-2.3.5-1")
+@pytest.mark.parametrize("lanes", [9, NETWORK_MIN_LANES * 3])
+def test_sort4_matches_sort(lanes):
+    """All four rows sorted, below the network's lane count (np.sort) and from it on."""
     rng = np.random.default_rng(1)
-    a = rng.normal(size=(4, NETWORK_MIN_LANES * 3))
+    a = rng.normal(size=(4, lanes))
     a[:, :5] = np.inf
     a[1, 7] = a[2, 7]
     got = np.stack(sort4(a))

@@ -157,6 +157,19 @@ def test_reset_zeroes_the_consolidation_persistence_counter():
     assert not tr.valid[18:, 0].any()
 
 
+@req("R-2.4-4", "R-D-8", "R-D-15")
+def test_reset_in_one_lane_leaves_the_others_consolidation_persistence_running():
+    p = params(consolidation__persistence_s=0.05, flagged__window_cycles=1,
+               flagged__min_valid_cycles=1)  # fmt: skip
+    n = 40
+    x = np.tile(np.array(SPREAD), (n, 2, 1))
+    v = np.ones((n, 2, 4), bool)
+    v[10:, :, 0] = False  # both lanes count the flagged fault's persistence from cycle 10
+    r = np.zeros((n, 2), bool)
+    r[13, 1] = True  # only lane 1's counter restarts
+    _per_lane_equal(p, x, v, r)
+
+
 @req("R-D-15")
 def test_consolidation_persistence_of_one_cycle():
     p = params(consolidation__persistence_s=0.01, range__persistence_s=0.0)
@@ -290,6 +303,35 @@ def test_reset_clears_the_partner_failure():
     rl = np.zeros((n, lanes), bool)
     rl[300, 0] = True
     _per_lane_equal(p, xl, vl, rl)
+
+
+@req("R-2.3.2-6", "R-D-5", "R-D-8")
+def test_two_valid_rule_is_applied_lane_by_lane():
+    """A lane's two-valid rule touches no other lane: not a lane of four valid signals
+    whose last one trips, nor a lane whose partner failure runs while another lane is
+    reset."""
+    p = params(miscompare__instant_threshold=50.0, miscompare__filter_tau_s=0.2,
+               consolidation__healing_s=0.0)  # fmt: skip
+    n = 700
+    x = np.full((n, 3, 4), 3.0)
+    v = np.ones((n, 3, 4), bool)
+    r = np.zeros((n, 3), bool)
+    # lane 0: two valid signals; both trip, then signal 2 comes back to the frozen vote
+    # and fails only through signal 1, which still miscompares
+    v[:, 0, 2:] = False
+    x[100:, 0, 0] = 6.0
+    x[100:, 0, 1] = 2.9
+    alone = drive(p, x[:, 0], v[:, 0])
+    k = int(np.argmax(alone.quality[100:] == 0)) + 100
+    x[k + 1 :, 0, 1] = alone.voted[k]
+    alone = drive(p, x[:, 0], v[:, 0])
+    assert alone.miscompare[k + 200 :, 0].all(), "signal 1 still miscompares"
+    assert not alone.valid[k + 200 :, 1].any(), "so signal 2 stays failed through it"
+    # lane 1: four valid signals, the last one trips while lane 0 has two valid
+    x[100:, 1, 3] = 6.0
+    # lane 2: reset while lane 0's partner failure runs
+    r[k + 200, 2] = True
+    _per_lane_equal(p, x, v, r)
 
 
 # -- 2.3.4: three valid signals, one oscillating ----------------------------------------------
