@@ -225,6 +225,54 @@ def test_range_persistence_counts_an_uninterrupted_condition_only():
     assert tr.range[70, 0]
 
 
+# -- 2.3.2: the thresholds, exactly at their values ---------------------------------------
+
+
+def _exact_filter(**overrides):
+    """A filter time constant so short that its gain is exactly 1.0: the filtered value
+    is then exactly this cycle's distance from the previous voted value."""
+    p = params(miscompare__filter_tau_s=1e-4, **overrides)
+    assert p.derived.miscompare_gain == 1.0
+    return p
+
+
+@req("R-2.3.2-2")
+def test_instantaneous_miscompare_needs_a_distance_greater_than_the_threshold():
+    p = params()  # instantaneous threshold 2.0
+    x = constant(20, (3.0, 3.0, 3.0, 3.0))
+    x[10:, 0] = 5.0  # exactly 2.0 from the previous voted value 3.0: not greater
+    tr = drive(p, x)
+    assert not tr.inst[10:12].any() and (tr.quality[10:12] == 4).all()
+    x[10:, 0] = 5.0 + 2**-50  # just beyond
+    tr = drive(p, x)
+    assert tr.inst[10, 0] and tr.quality[10] == 3
+
+
+@req("R-2.3.2-3")
+def test_persistent_fault_needs_a_filtered_value_greater_than_the_upper_threshold():
+    p = _exact_filter()  # ON 1.5
+    x = constant(40, (3.0, 3.0, 3.0, 3.0))
+    x[10:, 0] = 4.5  # the filtered value is exactly 1.5: not greater
+    tr = drive(p, x)
+    assert not tr.miscompare.any() and tr.valid.all()
+    x[10:, 0] = 4.5 + 2**-50
+    tr = drive(p, x)
+    assert tr.miscompare[10, 0] and not tr.valid[10, 0]
+
+
+@req("R-2.3.2-4")
+def test_persistent_fault_stays_while_the_filtered_value_equals_the_lower_threshold():
+    p = _exact_filter()  # ON 1.5, OFF 1.0
+    x = constant(40, (3.0, 3.0, 3.0, 3.0))
+    x[10:, 0] = 5.0  # 2.0 from the vote: declared at once
+    x[12:, 0] = 4.0  # exactly 1.0: not smaller than the lower threshold
+    tr = drive(p, x)
+    assert tr.miscompare[10:, 0].all()
+    x[12:, 0] = 4.0 - 2**-50  # just below: removed
+    tr = drive(p, x)
+    assert tr.miscompare[10:12, 0].all() and not tr.miscompare[12:, 0].any()
+
+
 # -- 2.3.2: the two-valid rule ----------------------------------------------------------------
 
 
