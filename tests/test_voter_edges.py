@@ -434,6 +434,23 @@ def test_median_of_an_even_count_stays_between_the_middle_pair(lanes):
     assert (last.quality[::2] == 2).all() and (last.quality[1::2] == 4).all()
 
 
+@req("R-2.5-1", "R-2.5-3", "R-2.5-4")
+@pytest.mark.parametrize("lanes", [5, 40])
+def test_many_lanes_all_four_used_vote_as_each_lane_alone(lanes):
+    """The shortcut for more than four lanes that all use four signals (a sweep's
+    steady state) votes what a one-lane bank votes; then one lane loses a signal."""
+    p = params()
+    n = 30
+    rng = np.random.default_rng(lanes)
+    x = np.repeat(np.round(3.0 + rng.normal(0, 0.2, (1, lanes, 4)), 2), n, axis=0)
+    v = np.ones((n, lanes, 4), bool)
+    v[20:, 1, 0] = False  # flagged after the window: that lane votes three
+    r = np.zeros((n, lanes), bool)
+    outs = VoterBank(p, lanes=lanes).run(x, v, r)
+    assert (outs[10].quality == 4).all() and outs[-1].quality[1] == 3
+    _per_lane_equal(p, x, v, r)
+
+
 # -- R-D-18: the messages name the expected shapes ---------------------------------------------
 
 
