@@ -2,6 +2,8 @@
 
     python bench/mutation.py                # mutmut run over gateway/voter/, then the score
     python bench/mutation.py --report       # the score of the last run (mutants/) only
+    python bench/mutation.py --modules bank # go on with one module's unchecked mutants
+    python bench/mutation.py --verify       # the last run's survivors against today's tests
     python bench/mutation.py --hand         # the twelve hand-made mutants of the paper
 
 mutmut (pinned in the ``mutation`` extra: ``pip install -e '.[mutation]'``) is
@@ -62,13 +64,31 @@ def _status_names() -> dict[int | None, str]:
 # -- mutmut ------------------------------------------------------------------------------
 
 
-def run_mutmut(children: int) -> int:
+def run_mutmut(children: int, modules: list[str] | None = None) -> int:
+    """mutmut run, niced; with ``modules``, only their mutants not checked yet.
+
+    mutmut keeps every verdict under mutants/ and a plain run goes on with the
+    mutants not checked yet, fastest first, across all modules; on a busy machine
+    ``--modules`` finishes the named modules first, one complete figure at a time.
+    """
     exe = Path(sys.executable).with_name("mutmut")
     if not exe.exists():
         print("mutmut is not installed: pip install -e '.[mutation]'", file=sys.stderr)
         return 2
-    cmd = ["nice", "-n", "19", str(exe), "run", "--max-children", str(children)]
-    print("$", " ".join(cmd[3:]), "(nice 19)", flush=True)
+    names: list[str] = []
+    if modules:
+        res = results()
+        unknown = [m for m in modules if m not in res]
+        if unknown:
+            print(f"no mutmut results for {unknown}: run without --modules first", file=sys.stderr)
+            return 2
+        names = [k for m in modules for k, st in res[m].items() if st == "not checked"]
+        if not names:
+            print(f"every mutant of {', '.join(modules)} is checked")
+            return 0
+    cmd = ["nice", "-n", "19", str(exe), "run", "--max-children", str(children), *names]
+    print("$", " ".join(cmd[3:8]), f"... ({len(names)} mutants)" if names else "", "(nice 19)",
+          flush=True)  # fmt: skip
     t0 = time.monotonic()
     proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL)
     print(f"mutmut run: exit {proc.returncode} in {time.monotonic() - t0:.0f} s")
@@ -325,6 +345,9 @@ def main() -> int:
         "--verify", action="store_true", help="the last run's survivors against today's tests"
     )
     ap.add_argument("--children", type=int, default=2, help="mutmut workers (default 2)")
+    ap.add_argument(
+        "--modules", help="only these modules' mutants not checked yet (e.g. bank,params)"
+    )
     args = ap.parse_args()
     if args.hand:
         return hand()
@@ -332,7 +355,7 @@ def main() -> int:
         rc = verify()
         return rc if rc == 2 else report()
     if not args.report:
-        rc = run_mutmut(args.children)
+        rc = run_mutmut(args.children, args.modules.split(",") if args.modules else None)
         if rc not in (0, 1):
             return rc
     return report()

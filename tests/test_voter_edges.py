@@ -382,6 +382,74 @@ def test_two_valid_rule_is_applied_lane_by_lane():
     _per_lane_equal(p, x, v, r)
 
 
+# -- 2.3.4: a half cycle, exactly at the threshold -------------------------------------------
+
+
+def _osc_possible_after(y: float, side: int) -> bool:
+    """Signal 1's band-pass output is exactly ``y`` this cycle, last seen on ``side``,
+    with one half cycle in its window already: is a possible oscillation indicated?
+
+    The state is set through the snapshot (R-D-19): a band-pass at rest on 0.0 whose
+    first delay holds ``y``, so that ``b0 * 0.0 + z1`` is ``y`` exactly. With the
+    paper's parameters two half cycles in the window make an oscillation.
+    """
+    p = params()
+    assert p.derived.osc_half_cycles == 2
+    bank = VoterBank(p)
+    bank.run(np.zeros((20, 4)), np.ones((20, 4), bool), np.zeros(20, bool))
+    st = bank.state
+    st.bp_z1[0, 0] = y
+    st.side[0, 0] = side
+    st.osc_history[0, 0, -1] = True
+    bank.state = st
+    return bool(bank.step(np.zeros(4), np.ones(4, bool), False).osc_possible[0, 0])
+
+
+@req("R-2.3.4-3", "R-D-7", "R-D-19")
+def test_half_cycle_counted_only_beyond_the_threshold():
+    """ "surpasses the oscillation detection threshold": reaching it is not a crossing."""
+    eps = 2**-52
+    assert _osc_possible_after(1.0 + eps, side=-1)
+    assert not _osc_possible_after(1.0, side=-1)
+    assert _osc_possible_after(-1.0 - eps, side=1)
+    assert not _osc_possible_after(-1.0, side=1)
+
+
+@req("R-D-7", "R-D-19")
+def test_first_excursion_of_either_sign_is_not_a_half_cycle():
+    """A half cycle goes from beyond one threshold to beyond the other: the first
+    excursion, from no side yet, counts nothing, below as above."""
+    assert not _osc_possible_after(-2.0, side=0)
+    assert not _osc_possible_after(2.0, side=0)
+    assert _osc_possible_after(-2.0, side=1) and _osc_possible_after(2.0, side=-1)
+
+
+@req("R-2.3.1-1", "R-2.3.1-2", "R-D-19")
+def test_windows_of_different_lengths_per_lane_through_steady_cycles():
+    """Lanes with other flagged window lengths share one ring: long quiet stretches
+    (every window full, a cycle that changes nothing) and then invalid samples again
+    count each lane's window as a one-lane bank does."""
+    p_long = params()  # window 10, 8 valid needed
+    p_short = params(flagged__window_cycles=5, flagged__min_valid_cycles=4)
+    n = 80
+    x = np.tile(np.array(SPREAD), (n, 2, 1))
+    v = np.ones((n, 2, 4), bool)
+    v[2:5, 1, 0] = False  # the short lane's ring keeps these beyond its window
+    # every window full from cycle 10: two quiet cycles, then the long lane changes
+    v[12:14, 0, 1] = False
+    v[14:17, 1, 0] = False  # and the short lane is flagged after two
+    v[60:63, 1, 0] = False  # again after a long quiet stretch
+    v[65:68, 0, 1] = False
+    r = np.zeros((n, 2), bool)
+    outs = VoterBank([p_long, p_short]).run(x, v, r)
+    for b, p in enumerate((p_long, p_short)):
+        alone = VoterBank(p).run(x[:, b], v[:, b], r[:, b])
+        for k, (o, a) in enumerate(zip(outs, alone, strict=True)):
+            for name in o.__dataclass_fields__:
+                assert (getattr(o, name)[b] == getattr(a, name)[0]).all(), (b, k, name)
+    assert any(o.flagged[1, 0] for o in outs[14:18]) and any(o.flagged[1, 0] for o in outs[60:64])
+
+
 # -- 2.3.4: three valid signals, one oscillating ----------------------------------------------
 
 
