@@ -430,7 +430,7 @@ def test_windows_of_different_lengths_per_lane_through_steady_cycles():
     (every window full, a cycle that changes nothing) and then invalid samples again
     count each lane's window as a one-lane bank does."""
     p_long = params()  # window 10, 8 valid needed
-    p_short = params(flagged__window_cycles=5, flagged__min_valid_cycles=4)
+    p_short = params(flagged__window_cycles=4, flagged__min_valid_cycles=3)
     n = 80
     x = np.tile(np.array(SPREAD), (n, 2, 1))
     v = np.ones((n, 2, 4), bool)
