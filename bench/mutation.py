@@ -152,7 +152,11 @@ def verify() -> int:
         k for s in res.values() for k, st in s.items() if st == "survived" and k not in equivalents
     ]
     cfg = _mutmut_config()
-    args = [*cfg.get("pytest_add_cli_args", []), *cfg["pytest_add_cli_args_test_selection"]]
+    # newest test files first: a mutant a new test kills fails fast (-x)
+    selection = sorted(
+        cfg["pytest_add_cli_args_test_selection"], key=lambda f: -(ROOT / f).stat().st_mtime
+    )
+    args = [*cfg.get("pytest_add_cli_args", []), *selection]
     ignore = shutil.ignore_patterns("__pycache__")
     verdicts: dict[str, str] = {}
     with tempfile.TemporaryDirectory(prefix="quadvote-verify-") as tmp:
