@@ -450,6 +450,56 @@ def test_windows_of_different_lengths_per_lane_through_steady_cycles():
     assert any(o.flagged[1, 0] for o in outs[14:18]) and any(o.flagged[1, 0] for o in outs[60:64])
 
 
+@req("R-2.3.1-1", "R-2.3.1-2")
+def test_flagged_window_refills_after_every_signal_was_invalid():
+    """Every window empty (all signals invalid a whole window), then all valid again:
+    the counts rise and the flagged faults clear after ``min_valid_cycles``."""
+    p = params()  # window 10, 8 valid needed
+    n = 60
+    v = np.ones((n, 4), bool)
+    v[10:25] = False
+    tr = drive(p, constant(n, SPREAD), v)
+    assert tr.flagged[24].all()
+    assert tr.flagged[25:32].all() and not tr.flagged[32:].any()
+
+
+def _after_old_events(history: bool | str, burst: np.ndarray) -> list:
+    """Outputs of a bank whose oscillation windows held ``history`` for every signal
+    (True: a half cycle every cycle; "one": a single one) 250 quiet cycles ago, then
+    ``burst`` on signal 1."""
+    p = params()
+    bank = VoterBank(p)
+    bank.run(np.zeros((20, 4)), np.ones((20, 4), bool), np.zeros(20, bool))
+    st = bank.state
+    if history is True:
+        st.osc_history[:] = True
+    elif history == "one":
+        st.osc_history[0, :, -1] = True
+    bank.state = st
+    x = np.zeros((250 + len(burst), 4))
+    x[250:, 0] = burst
+    n = len(x)
+    return bank.run(x, np.ones((n, 4), bool), np.zeros(n, bool))
+
+
+@req("R-2.3.4-3", "R-2.3.4-4", "R-D-7")
+@pytest.mark.parametrize("history", [True, "one"])
+def test_half_cycles_that_left_the_window_count_no_more(history):
+    """Half cycles older than the window (all of them, or one) are forgotten even when
+    nothing happens for a long time: a later oscillation of one signal is judged as
+    with empty windows, a lone half cycle (a pulse) and a real oscillation alike."""
+    k = np.arange(100)
+    pulse = np.where(k < 5, 5.0, 0.0)
+    sine = 1.6 * np.sin(14.0 * k / 100)
+    for burst, oscillates in ((pulse, False), (sine, True)):
+        old = _after_old_events(history, burst)
+        fresh = _after_old_events(False, burst)
+        assert any(o.osc_possible[0, 0] for o in fresh) == oscillates
+        for a, b in zip(old, fresh, strict=True):
+            for name in a.__dataclass_fields__:
+                assert (getattr(a, name) == getattr(b, name)).all(), name
+
+
 # -- 2.3.4: three valid signals, one oscillating ----------------------------------------------
 
 
