@@ -10,11 +10,11 @@ mutmut (pinned in the ``mutation`` extra: ``pip install -e '.[mutation]'``) is
 configured in pyproject.toml's ``[tool.mutmut]``: it mutates gateway/voter/
 and runs the voter's fast tests against every mutant. It is CPU-heavy, so this
 script runs it at the lowest priority (nice 19) with at most ``--children``
-workers; it takes about half an hour on two cores and is not part of the
-routine test run. The score counts a mutant killed when a test fails; a
-survivor must be killed by a new test or be listed, with the reason it is
-equivalent, under "Equivalent mutants" in docs/voter.md: the script exits 1
-when a survivor is neither.
+workers. On a shared machine it checks about 10 mutants a minute (2 148
+mutants: hours), so it is not part of the routine test run. The score counts
+a mutant killed when a test fails; a survivor must be killed by a new test or
+be listed, with the reason it is equivalent, under "Equivalent mutants" in
+docs/voter.md: the script exits 1 when a survivor is neither.
 
 ``--hand`` applies, one at a time, twelve mutants that each break one rule of
 the paper (no fading, no split logic, ...) to a copy of the tree and runs three
