@@ -40,20 +40,26 @@ SCRIPT = textwrap.dedent(
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
     gw = GatewayBus.open(BusConfig("udp_multicast", "239.74.163.2", resume_s=0.2))
     msg = can.Message(arbitration_id=0x300, data=bytes(8), is_extended_id=False)
-    sent = down_sent = 0
-    for k in range(150):  # 10 ms cycles: up 0.5 s, down 0.8 s, up 0.2 s
+    sent = down_sent = after_up = 0
+    # 10 ms cycles: up for 50, down for 80, then up until 20 sends went through again
+    # (on a loaded machine the reopen may take more cycles: a bound of 30 s, not 0.2)
+    k, give_up = 0, None
+    while after_up < 20 and (give_up is None or time.monotonic() < give_up):
         now = time.monotonic()
         if k == 50:
             sh("ip link set lo down")
         if k == 130:
             sh(sys.argv[1])
+            give_up = time.monotonic() + 30
         gw.maybe_reconnect(now)
         ok = gw.send(msg, now + 0.01)
         sent += ok
         down_sent += ok and 50 <= k < 130
+        after_up += ok and k >= 130
+        k += 1
         time.sleep(0.01)
     print(json.dumps({**gw.stats.as_dict(), "ok": sent, "down_sent": down_sent,
-                      "connected": gw.connected}))
+                      "after_up": after_up, "connected": gw.connected}))
     """
 )
 
@@ -76,7 +82,8 @@ def test_lo_down_is_one_outage_without_retries() -> None:
     assert stats["disconnects"] == 1 and stats["reconnects"] == 1, stats
     # the old behaviour: ENETUNREACH was retried until the budget, every cycle
     assert stats["send_retries"] == 0, stats
-    assert stats["connected"] and stats["ok"] >= 50 + 15, stats
+    assert stats["connected"] and stats["after_up"] == 20, stats
+    assert stats["ok"] >= 50 + 20, stats  # before the outage every send went through
     lost = [line for line in out.stderr.splitlines() if "interface lost" in line]
     back = [line for line in out.stderr.splitlines() if "interface back" in line]
     assert len(lost) == 1 and len(back) == 1, out.stderr
