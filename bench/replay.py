@@ -290,18 +290,14 @@ def main(argv: list[str] | None = None) -> int:
                 f"the whole replay {floor.replay_fps / 1e3:.1f} k",
                 flush=True,
             )
-    if args.breakdown:
-        config = config_for(16, args.cache)
-        for fmt in args.formats.split(","):
-            log = generate(config, long_s, fmt, args.cache, short_s)
             _, out = child(
                 [sys.executable, "-c", BUDGET, str(log), str(config), str(BUDGET_FRAMES)]
             )
             k, *cpu, steps = out.split()
-            floor, read, feed, run, write = (float(x) * 1e6 / int(k) for x in cpu)
+            lib, read, feed, run, write = (float(x) * 1e6 / int(k) for x in cpu)
             print(
                 f"  {fmt} 16 vars, CPU us per frame over {int(k)} frames "
-                f"({int(k) / int(steps):.1f} frames a step): python-can's reader {floor:.2f}; "
+                f"({int(k) / int(steps):.1f} frames a step): python-can's reader {lib:.2f}; "
                 f"quadvote's reader {read:.2f}; "
                 f"feed (decode, sample table) {feed:.2f}; stepping core with the steps (ready, "
                 f"bank step, encode, events) {run - feed:.2f} more; output log writer on the "
