@@ -344,6 +344,19 @@ def test_a_sensor_unplugged_and_back(cfg: tuple[Any, Any], tmp_path: Path) -> No
 # --------------------------------------------------------------------------- 4
 
 
+def steady_daemon(
+    procs: list[Any], cap: vk.Capture, db: Any, steady: Path, cfg_path: Path, tmp_path: Path
+) -> vk.Daemon:
+    """The steady log looping on the bench, then the daemon on ``cfg_path``: returned once
+    the capture shows it voting at quality 4 (the cold start's healing time is over)."""
+    procs.append(vk.player(steady, tmp_path, loop=True))
+    time.sleep(0.5)
+    daemon = vk.Daemon(cfg_path, tmp_path)
+    procs.append(daemon)
+    wait_quality(cap, db, 4, COLD_START_S)
+    return daemon
+
+
 def test_link_down_and_up_is_one_outage(cfg: tuple[Any, Any], tmp_path: Path) -> None:
     config, db = cfg
     steady = tmp_path / "steady.log"
@@ -351,11 +364,7 @@ def test_link_down_and_up_is_one_outage(cfg: tuple[Any, Any], tmp_path: Path) ->
     cfg_path = vk.config_vm(tmp_path)
     with vk.bench(tmp_path) as procs:
         cap = procs[0]
-        procs.append(vk.player(steady, tmp_path, loop=True))
-        time.sleep(0.5)
-        daemon = vk.Daemon(cfg_path, tmp_path)
-        procs.append(daemon)
-        wait_quality(cap, db, 4, COLD_START_S)
+        daemon = steady_daemon(procs, cap, db, steady, cfg_path, tmp_path)
         time.sleep(1.0)
         vk.ip_link("down")  # canplayer exits on ENETDOWN; candump -D stays
         time.sleep(3.0)
@@ -515,11 +524,7 @@ def test_sighup_takes_effect_without_a_gap_and_sigkill_keeps_the_record(
 
     with vk.bench(tmp_path) as procs:
         cap = procs[0]
-        procs.append(vk.player(steady, tmp_path, loop=True))
-        time.sleep(0.5)
-        daemon = vk.Daemon(cfg_path, tmp_path)
-        procs.append(daemon)
-        wait_quality(cap, db, 4, COLD_START_S)
+        daemon = steady_daemon(procs, cap, db, steady, cfg_path, tmp_path)
         time.sleep(HUP_STEADY_S)  # the daemon's own steady jitter, to compare the reload with
         vk.config_vm(tmp_path, params_edit=lower_upper)  # the same file, rewritten
         t_hup = time.time()
@@ -599,11 +604,7 @@ def test_bad_frames_are_counted_and_survived(cfg: tuple[Any, Any], tmp_path: Pat
     )
     with vk.bench(tmp_path) as procs:
         cap = procs[0]
-        procs.append(vk.player(steady, tmp_path, loop=True))
-        time.sleep(0.5)
-        daemon = vk.Daemon(vk.config_vm(tmp_path), tmp_path)
-        procs.append(daemon)
-        wait_quality(cap, db, 4, COLD_START_S)
+        daemon = steady_daemon(procs, cap, db, steady, vk.config_vm(tmp_path), tmp_path)
         t_bad = time.time()
         vk.player(bad_log, tmp_path, name="bad").proc.wait(60)
         time.sleep(2.0)
