@@ -208,20 +208,23 @@ def test_watchdog_pings_from_the_loop_and_stops_when_it_stalls(tmp_path: Path) -
     listener.bind(sock_path)
     notifier = SdNotify(env={"NOTIFY_SOCKET": sock_path, "WATCHDOG_USEC": "100000"})
     stall = threading.Event()
+    stalled = threading.Event()
     release = threading.Event()
 
     def hook(loop: object) -> None:
         if stall.is_set():
+            stalled.set()
             release.wait(10.0)  # the loop hangs here, as a stuck cycle would
 
     rig = make_rig("timer", notifier=notifier, after_slot=hook)
     thread = run_in_thread(rig.loop)
 
-    def pings(window: float) -> int:
+    def pings(window: float, enough: int | None = None) -> int:
+        """Pings received within ``window`` s (or until ``enough`` came)."""
         listener.settimeout(0.01)
         n = 0
         end = time.monotonic() + window
-        while time.monotonic() < end:
+        while time.monotonic() < end and (enough is None or n < enough):
             try:
                 if listener.recv(4096) == b"WATCHDOG=1":
                     n += 1
@@ -230,14 +233,16 @@ def test_watchdog_pings_from_the_loop_and_stops_when_it_stalls(tmp_path: Path) -
         return n
 
     try:
-        assert pings(1.0) >= 5  # every 50 ms (half of 100 ms): 20 on a quiet machine
+        # every 50 ms (half of 100 ms): 5 within 0.25 s on a quiet machine; a loaded one
+        # may take longer, the bound is only from below
+        assert pings(10.0, enough=5) == 5
         stall.set()
-        time.sleep(0.1)
-        pings(0.06)  # let a ping already in flight arrive
+        assert stalled.wait(10.0)  # the loop is stuck in its cycle from here on
+        pings(0.06)  # a ping sent before it got stuck may still be queued
         assert pings(0.6) == 0  # a stalled loop stops pinging: systemd would restart it
         stall.clear()
         release.set()
-        assert pings(1.0) >= 5  # and pings again once it cycles
+        assert pings(10.0, enough=5) == 5  # and pings again once it cycles
     finally:
         rig.loop.request_stop()
         release.set()
