@@ -785,6 +785,45 @@ def test_half_cycles_counted_from_one_threshold_to_the_other():
     assert p.derived.osc_half_cycles == 2 * math.floor(2.0 * 4.0 / (2 * math.pi))
 
 
+@req("R-D-7", "R-D-11")
+@pytest.mark.parametrize("threshold", [0.5, 1.5])
+def test_cycles_before_a_signals_first_value_count_no_half_cycle(threshold):
+    """A signal with no value yet has no band-passed value: it is on neither side.
+
+    So its first excursion after its first accepted sample counts nothing, as
+    for a signal that had a value from power-on, whatever the threshold (one
+    below 1 too: a filter output of 1 for "no value" would put it above).
+    """
+    p = params()
+    d = p.derived
+    w0 = math.sqrt(4.0 * 49.0)
+    seq = 3.0 + 2.5 * np.sin(w0 * np.arange(60) / 100 + math.pi)  # goes below first
+    none = np.zeros((4, 1), bool)
+
+    def counts(prefix: int) -> tuple[list[int], list[float]]:
+        bp = BandPass(1, d.bp_b0, d.bp_b2, d.bp_a1, d.bp_a2)
+        window = SlidingCount(1, np.array([100]), fill=False)
+        side = np.zeros((4, 1), np.int8)
+        out, ys = [], []
+        had = np.zeros((4, 1), bool)
+        for k, v in enumerate([math.nan] * prefix + list(seq)):
+            has = np.full((4, 1), k >= prefix)
+            y = bp.run(np.full((4, 1), v), has, has & ~had)
+            had = had | has
+            c, side = count_half_cycles(y, side, threshold, -threshold, window, none)
+            if k >= prefix:
+                out.append(int(c[0, 0]))
+            else:
+                ys.append(float(y[0, 0]))
+        return out, ys
+
+    from_power_on, _ = counts(0)
+    late, before = counts(5)
+    assert before == [0.0] * 5, "no band-passed value before the first sample"
+    assert late == from_power_on
+    assert from_power_on[-1] > 0, "the sine is seen: the test can tell the two apart"
+
+
 @req("R-D-10")
 def test_power_on_first_vote_is_the_median_unfaded_with_no_miscompare():
     p = params(fading__transition_s=1.0)
