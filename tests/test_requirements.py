@@ -853,3 +853,70 @@ def test_band_pass_is_the_prewarped_bilinear_second_order():
     u = np.full((4, 1), 7.0)
     ys = [bp.run(u, None, u > 0 if k == 0 else None)[0, 0] for k in range(50)]
     assert max(abs(y) for y in ys) < 1e-12
+
+
+def _lane_script(kind: int, n: int, rng: np.random.Generator):
+    """One lane's (values, validities, reset) of fault kind ``kind`` (0..5)."""
+    t = np.arange(n) / 100
+    x = np.tile(np.array([2.9, 3.0, 3.2, 3.4]) + rng.normal(0, 0.01, 4), (n, 1))
+    x += rng.normal(0, 0.005, (n, 4))
+    v = np.ones((n, 4), bool)
+    r = np.zeros(n, bool)
+    a, b = sorted(rng.integers(10, n - 10, 2))
+    i = int(rng.integers(0, 4))
+    if kind == 1:  # a step: miscompare, then a Reset
+        x[a:, i] += 2.5
+        r[b] = True
+    elif kind == 2:  # oscillation
+        x[a:, i] += 1.6 * np.sin(14.0 * t[a:])
+    elif kind == 3:  # a 2-by-2 split, then a Reset while it stands
+        x[a:, 2:] += 3.0
+        r[b] = True
+    elif kind == 4:  # input validity drop-outs, NaN and out of range
+        v[a : a + 15, i] = False
+        x[b : b + 3, (i + 1) % 4] = np.nan
+        x[a:b, (i + 2) % 4] = 10.5
+    elif kind == 5:  # a random mix
+        v &= rng.random((n, 4)) > 0.05
+        x[rng.random((n, 4)) < 0.02] += 3.0
+        r[rng.random(n) < 0.01] = True
+    return x, v, r
+
+
+@req("R-D-20")
+@pytest.mark.parametrize("lanes, n", [(6, 500), (33, 160)])
+def test_each_lane_is_a_one_lane_voter_of_its_own(lanes, n):
+    """Mixed parameters and faults, lane by lane, against one-lane voters of the same."""
+    variants = [
+        params(),
+        params(range__persistence_s=0.0, consolidation__healing_s=0.0, fading__transition_s=0.0),
+        params(
+            oscillation__confirm_s=0.2,
+            miscompare__persistent_on=0.8,
+            miscompare__persistent_off=0.4,
+            flagged__window_cycles=5,
+            flagged__min_valid_cycles=3,
+        ),
+        params(
+            split__persistence_s=0.1,
+            consolidation__persistence_s=0.05,
+            oscillation__window_s=3.0,
+            oscillation__band_low_rad_s=3.0,
+            consolidation__healing_s=0.5,
+        ),
+    ]
+    rng = np.random.default_rng(lanes)
+    plist = [variants[k % len(variants)] for k in range(lanes)]
+    scripts = [_lane_script(k % 6, n, rng) for k in range(lanes)]
+    x = np.stack([s[0] for s in scripts], axis=1)  # (n, B, 4)
+    v = np.stack([s[1] for s in scripts], axis=1)
+    r = np.stack([s[2] for s in scripts], axis=1)
+    together = VoterBank(plist).run(x, v, r)
+    for lane in range(lanes):
+        alone = drive(plist[lane], *scripts[lane])
+        for name in VoterOutput.__dataclass_fields__:
+            got = np.array([getattr(o, name)[lane] for o in together])
+            assert np.array_equal(got, getattr(alone, name), equal_nan=True), (lane, name)
+    # the lanes are not alike: a bank that voted one lane for all would not pass
+    voted = np.array([o.voted for o in together])
+    assert len({tuple(np.round(voted[:, k], 9)) for k in range(lanes)}) == lanes
