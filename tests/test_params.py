@@ -5,9 +5,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 from kit.paths import ROOT
-from kit.voter import mapping, params
+from kit.voter import constant, drive, mapping, params
 
 from gateway.errors import ParamsError, QuadvoteError
 from gateway.paramfile import load_params, params_from_mapping
@@ -137,3 +138,32 @@ def test_file_errors(tmp_path):
     with pytest.raises(ParamsError, match="must be a mapping"):
         load_params(empty)
     assert issubclass(ParamsError, QuadvoteError)
+
+
+@pytest.mark.req("R-D-7", "R-D-9", "R-2.2-1")
+@pytest.mark.parametrize(("window_s", "full_cycles"), [(2.0, 1), (4.0, 2), (5.0, 3), (9.5, 6)])
+def test_oscillation_needs_two_half_cycles_per_full_cycle_the_window_holds(window_s, full_cycles):
+    """R-D-7: a signal oscillates with ``2 * floor(window_s * band_low_rad_s / 2 pi)`` half
+    cycles in its window, a whole even number; the window is ``round(window_s * rate_hz)``."""
+    p = params(oscillation__window_s=window_s)
+    assert math.floor(window_s * p.oscillation.band_low_rad_s / (2 * math.pi)) == full_cycles
+    d = p.derived
+    assert d.osc_half_cycles == 2 * full_cycles
+    assert type(d.osc_half_cycles) is int
+    assert d.osc_window_cycles == round(window_s * p.rate_hz)
+
+
+@pytest.mark.req("R-D-16", "R-D-17")
+def test_transition_time_zero_is_accepted_and_means_no_fading():
+    """R-D-17 refuses only negative times: ``transition_s: 0`` is a valid file, and by R-D-16
+    a transition time of 0 makes the faded output the voted value in every cycle, also in the
+    cycles after a change of the signals used (where 0.5 s fades)."""
+    values = constant(40)
+    values[10:, 0] = np.nan  # signal 1 drops out: the set used changes, the vote moves
+    values[25:, 0] = 3.4  # and comes back, healed or not: at least one change
+    zero = drive(params(fading__transition_s=0.0), values)
+    assert zero.quality.min() < 4  # the state did change
+    assert (zero.faded == zero.voted).all()
+    slow = drive(params(fading__transition_s=0.5), values)
+    assert (slow.voted == zero.voted).all()
+    assert (slow.faded != slow.voted).any()  # the same run with 0.5 s does fade

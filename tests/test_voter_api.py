@@ -137,6 +137,115 @@ def test_run_checks_shapes_once_for_the_whole_run():
         one.run(np.tile(BASE, (2, 1)), np.ones((2, 4)), ["no", 0])
 
 
+# -- the exact text of a refusal (R-D-18: one line naming the input, the shape or the value) --
+
+ONE = "(1, 4) (lanes x signals) or (4,) (signals)"
+RAGGED = [[1, 2], [3]]
+
+
+def _refusal(call, *args) -> str:
+    with pytest.raises(ValueError) as err:
+        call(*args)
+    return str(err.value)
+
+
+@pytest.mark.req("R-D-18")
+def test_ragged_input_is_refused_naming_the_input_and_the_shapes_it_may_have():
+    """A ragged nesting is no shape at all: the error names the input (values, validities or
+    reset) and every shape the bank documents for it, in step and in run."""
+    one, two = VoterBank(params()), VoterBank(params(), lanes=2)
+    z2 = np.zeros(2, bool)
+    assert _refusal(one.step, RAGGED, OK, 0) == (
+        f"values must have shape {ONE}, got a ragged sequence"
+    )
+    assert _refusal(one.step, BASE, RAGGED, 0) == (
+        f"validities must have shape {ONE}, got a ragged sequence"
+    )
+    assert _refusal(one.step, BASE, OK, [[0], [0, 1]]) == (
+        "reset must have shape (1,) (lanes) or () (one lane), got a ragged sequence"
+    )
+    assert _refusal(two.step, [BASE, [1.0]], np.ones((2, 4), bool), z2) == (
+        "values must have shape (2, 4) (lanes x signals), got a ragged sequence"
+    )
+    assert _refusal(two.step, np.ones((2, 4)), [OK, [True]], z2) == (
+        "validities must have shape (2, 4) (lanes x signals), got a ragged sequence"
+    )
+    assert _refusal(two.step, np.ones((2, 4)), np.ones((2, 4), bool), [[0], [0, 1]]) == (
+        "reset must have shape (2,) (lanes), got a ragged sequence"
+    )
+    x, v = np.tile(BASE, (3, 1)), np.ones((3, 4), bool)
+    assert _refusal(one.run, [BASE, BASE, [1.0]], v, np.zeros(3)) == (
+        "values must have shape (n, 1, 4) (cycles x lanes x signals) or (n, 4) (cycles x signals),"
+        " got a ragged sequence"
+    )
+    assert _refusal(one.run, x, [OK, OK, [True]], np.zeros(3)) == (
+        "validities must have shape (3, 1, 4) (cycles x lanes x signals) or (3, 4) (cycles x"
+        " signals), got a ragged sequence"
+    )
+    assert _refusal(one.run, x, v, [[0], [0], [0, 1]]) == (
+        "reset must have shape (3, 1) (cycles x lanes) or (3,) (cycles), got a ragged sequence"
+    )
+
+
+@pytest.mark.req("R-D-18")
+@pytest.mark.parametrize(
+    ("bad", "shown"),
+    [
+        (np.str_("x"), "'x' (str)"),
+        (np.complex128(1j), "1j (complex)"),
+        (np.bytes_(b"1"), "b'1' (bytes)"),
+        (None, "None (NoneType)"),
+        ("1", "'1' (str)"),
+    ],
+)
+def test_a_numpy_scalar_that_is_no_real_number_is_named_as_its_python_value(bad, shown):
+    """The error names the caller's element by its value and type, a numpy scalar as the
+    Python value it holds (``'x' (str)``, not ``np.str_('x')``), in any of the three inputs."""
+    bank = VoterBank(params())
+    row = np.array([1.0, bad, None, 2.0], dtype=object)  # the first bad element is named
+    assert _refusal(bank.step, row, OK, 0) == f"values must be real numbers, got {shown}"
+    assert _refusal(bank.step, BASE, row, 0) == f"validities must be 0/1 or booleans, got {shown}"
+    assert _refusal(bank.step, BASE, OK, np.array(bad, dtype=object)) == (
+        f"reset must be 0/1 or booleans, got {shown}"
+    )
+
+
+DATETIMES = [np.datetime64(1, "ns"), np.datetime64(2, "ns"), np.datetime64(3, "ns")]
+
+
+@pytest.mark.req("R-D-18")
+def test_datetime_input_is_refused_naming_the_element():
+    """A datetime64[ns] array is not numbers: refused, and the error names its first element
+    (numpy's form or the Python value it holds), never some internal placeholder."""
+    bank = VoterBank(params())
+    x = np.array([*DATETIMES, DATETIMES[0]])
+    first = x.flat[0]
+    for name, what, args in [
+        ("values", "real numbers", (x, OK, 0)),
+        ("validities", "0/1 or booleans", (BASE, x, 0)),
+        ("reset", "0/1 or booleans", (BASE, OK, x[:1])),
+    ]:
+        msg = _refusal(bank.step, *args)
+        head = f"{name} must be {what}, got "
+        assert msg.startswith(head) and "\n" not in msg, msg
+        shown = msg[len(head) :]
+        assert shown.startswith((repr(first), repr(first.item()) + " ")), msg
+
+
+@pytest.mark.req("R-D-18")
+@pytest.mark.xfail(
+    strict=True,
+    reason="defect: gateway/voter/inputs.py _numbers names a datetime64[ns] element by its"
+    " .item(), an int: 'validities must be 0/1 or booleans, got 1 (int)' names an allowed value",
+)
+def test_datetime_input_error_does_not_name_a_number():
+    """R-D-18's error names the bad value: a datetime refused as a validity must not be shown
+    as the int 1, which reads as a valid 0/1."""
+    bank = VoterBank(params())
+    msg = _refusal(bank.step, BASE, np.array([*DATETIMES, DATETIMES[0]]), 0)
+    assert not msg.endswith(("(int)", "(float)", "(bool)")), msg
+
+
 # -- the voter stays pure ---------------------------------------------------------------
 
 #: what gateway/voter/ may import besides itself and numpy: pure standard library
