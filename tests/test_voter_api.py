@@ -233,17 +233,31 @@ def test_datetime_input_is_refused_naming_the_element():
 
 
 @pytest.mark.req("R-D-18")
-@pytest.mark.xfail(
-    strict=True,
-    reason="defect: gateway/voter/inputs.py _numbers names a datetime64[ns] element by its"
-    " .item(), an int: 'validities must be 0/1 or booleans, got 1 (int)' names an allowed value",
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.array([1, 1, 1, 1], "datetime64[ns]"),
+        np.array([1, 1, 1, 1], "datetime64[D]"),
+        np.array([1, 1, 1, 1], "timedelta64[ns]"),
+        np.array([3, 3, 3, 3], "timedelta64[s]"),
+    ],
+    ids=["datetime-ns", "datetime-D", "timedelta-ns", "timedelta-s"],
 )
-def test_datetime_input_error_does_not_name_a_number():
-    """R-D-18's error names the bad value: a datetime refused as a validity must not be shown
-    as the int 1, which reads as a valid 0/1."""
+def test_date_times_and_durations_are_refused_and_never_named_as_a_number(bad):
+    """A date-time or a duration is no real number, though numpy makes a timedelta64 an
+    integer and the .item() of a [ns] one is a bare int: refused in every input, and the
+    error never shows it as a number ("got 1 (int)" would name an allowed 0/1)."""
     bank = VoterBank(params())
-    msg = _refusal(bank.step, BASE, np.array([*DATETIMES, DATETIMES[0]]), 0)
-    assert not msg.endswith(("(int)", "(float)", "(bool)")), msg
+    for name, args in [
+        ("values", (bad.astype(bad.dtype), OK, 0)),
+        ("validities", (BASE, bad, 0)),
+        ("reset", (BASE, OK, bad[:1])),
+    ]:
+        msg = _refusal(bank.step, *args)
+        assert msg.startswith(f"{name} must be ") and "\n" not in msg, msg
+        assert not msg.endswith(("(int)", "(float)", "(bool)")), msg
+        shown = msg.split(", got ", 1)[1]
+        assert "time" in shown or "date" in shown, msg
 
 
 # -- the voter stays pure ---------------------------------------------------------------

@@ -18,7 +18,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-#: dtype kinds accepted as numbers: bool, signed and unsigned integers, floats
+#: dtype kinds accepted as numbers: bool, signed and unsigned integers, floats (not
+#: "m" durations nor "M" date-times)
 _NUMBER_KINDS = frozenset("biuf")
 
 
@@ -38,9 +39,14 @@ _ALL_NUMBERS = object()
 
 
 def _first_not_number(a: np.ndarray) -> object:
-    """The first element that is not a real number, or ``_ALL_NUMBERS``."""
+    """The first element that is not a real number, or ``_ALL_NUMBERS``.
+
+    A duration is no number either, though numpy makes ``np.timedelta64`` an integer.
+    """
     for item in a.flat:
-        if not isinstance(item, bool | int | float | np.bool_ | np.integer | np.floating):
+        if isinstance(item, np.timedelta64) or not isinstance(
+            item, bool | int | float | np.bool_ | np.integer | np.floating
+        ):
             return item
     return _ALL_NUMBERS
 
@@ -59,6 +65,9 @@ def _numbers(a: np.ndarray, data: ArrayLike, name: str, what: str) -> np.ndarray
     if a.dtype.kind != "O":
         own = _first_not_number(np.asarray(data, dtype=object))
         bad = bad if own is _ALL_NUMBERS else own
+    if isinstance(bad, np.datetime64 | np.timedelta64):
+        # their .item() may be a bare int: "got 1 (int)" would name an allowed 0/1
+        raise ValueError(f"{name} must be {what}, got {bad!r}")
     if isinstance(bad, np.generic):
         bad = bad.item()
     raise ValueError(f"{name} must be {what}, got {bad!r} ({type(bad).__name__})")
