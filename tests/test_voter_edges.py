@@ -667,3 +667,194 @@ def test_state_into_a_two_lane_bank_of_other_parameters_continues_each_lane():
     for k, o in enumerate(outs):
         assert (o.flagged[0] == ta.flagged[k]).all() and (o.flagged[1] == tb.flagged[k]).all()
         assert o.voted[0] == ta.voted[k] and o.voted[1] == tb.voted[k]
+
+
+# -- VoterBank.step: its shortcuts must give what the rules give ---------------------------------
+
+SPLIT = (0.0, 0.125, 2.125, 2.25)  # median 1.125: distances 1.125, 1.0, 1.0, 1.125
+
+
+def _same_outputs(a, b) -> None:
+    for name in a.__dataclass_fields__:
+        assert (getattr(a, name) == getattr(b, name)).all(), name
+
+
+@req("R-D-18")
+def test_step_takes_lists_and_arrays_mixed_and_checks_what_is_no_float_or_bool_array():
+    """Any mix of lists and arrays is accepted; a non-float64 or non-bool array is checked.
+
+    Only float64 values with bool validities and Reset of the bank's shapes skip the checks:
+    an object array of values or an integer Reset array must still be refused with the
+    one-line message naming the bad value.
+    """
+    p = params()
+    x = [list(SPREAD)]
+    ones, no = np.ones((1, 4), bool), np.zeros(1, bool)
+    want = VoterBank(p).step(np.array(x), ones, no)
+    for values, validities, reset in (
+        (x, ones, no),
+        (np.array(x), [[1, 1, 1, 1]], no),
+        (np.array(x), ones, [0]),
+        (np.array(x), np.ones((1, 4), np.int64), np.zeros(1, np.int64)),
+    ):
+        _same_outputs(VoterBank(p).step(values, validities, reset), want)
+    bank = VoterBank(p)
+    bad_values = np.array([["x", 3.0, 3.0, 3.0]], dtype=object)
+    with pytest.raises(ValueError, match=r"^values must be real numbers, got 'x' \(str\)$"):
+        bank.step(bad_values, ones, no)
+    with pytest.raises(ValueError, match=r"^reset must be 0/1 or booleans, got 2$"):
+        bank.step(np.array(x), ones, np.array([2]))
+    with pytest.raises(ValueError, match=r"^validities must be 0/1 or booleans, got 2$"):
+        bank.step(np.array(x), np.array([[1, 2, 1, 1]]), no)
+
+
+@req("R-D-14", "R-D-11")
+def test_band_pass_untouched_without_a_value_and_steady_from_the_first_sample():
+    """docs/voter.md 3.2: no value, the filter state is left untouched (power-on zeros);
+    the first accepted sample sets the steady state of a constant input, so a constant
+    signal leaves the state unchanged from that cycle on (its offset does not ring)."""
+    bank = VoterBank(params())
+    n, arrive = 30, 6
+    x = constant(n, (3.0, 3.2, 2.9, 7.5))
+    v = np.ones((n, 4), bool)
+    v[:arrive, 3] = False
+    z = []
+    for k in range(n):
+        bank.step(x[k : k + 1], v[k : k + 1], np.zeros(1, bool))
+        s = bank.state
+        z.append(np.stack([s.bp_z1[0], s.bp_z2[0]]))
+    assert all((zk[:, 3] == 0.0).all() for zk in z[:arrive]), "no value: state untouched"
+    for k in range(n):
+        assert (z[k][:, :3] == z[-1][:, :3]).all(), k
+        if k >= arrive:
+            assert (z[k][:, 3] == z[-1][:, 3]).all(), k
+    assert (z[-1] != 0.0).all()
+
+
+@req("R-2.3.5-1", "R-D-20")
+def test_split_at_negative_values_beside_a_lane_whose_signal_never_had_a_value():
+    """Conditions 2 and 3 hold at any offset, and one lane's signal without a value (no
+    sample: NaN inside) does not hide another lane's split."""
+    p = params()
+    n = 30
+    x = np.full((n, 2, 4), 3.0)
+    x[:, 0] = -2.875
+    x[10:, 0] = (-4.0, -3.875, -1.875, -1.75)  # median -2.875: distances 1.125, 1, 1, 1.125
+    v = np.ones((n, 2, 4), bool)
+    v[:, 1, 0] = False
+    r = np.zeros((n, 2), bool)
+    outs = VoterBank(p, lanes=2).run(x, v, r)
+    split0 = np.array([o.split_suspected[0] for o in outs])
+    assert split0[10:].all() and not split0[:10].any()
+    assert not any(o.split_suspected[1] for o in outs)
+    _per_lane_equal(p, x, v, r)
+
+
+@req("R-2.3.5-3", "R-D-9")
+def test_split_persistence_counts_again_after_one_cycle_without_the_scenario():
+    """The suspicion is confirmed only if the scenario "remains the same" for the whole
+    persistence: one cycle without it zeroes the counter (docs/voter.md 6b.2)."""
+    p = params()  # split persistence 0.5 s: 50 cycles
+    x = constant(150, (1.0, 1.0, 1.0, 1.0))
+    x[10:40] = SPLIT
+    x[41:] = SPLIT  # cycle 40: all four at the held vote, no scenario
+    tr = drive(p, x)
+    assert tr.split_suspected[10:40].all() and not tr.split_suspected[40]
+    assert tr.split_suspected[41:91].all()
+    assert not tr.split_confirmed[:91].any() and tr.split_confirmed[91:].all()
+
+
+@req("R-2.3.5-2", "R-D-13")
+def test_no_split_while_one_of_the_four_is_still_healing():
+    """Condition 1: all four consolidated validities 1. A signal healing after a flagged
+    fault has no fault any more but is not valid: no split."""
+    p = params()  # healing 10 s
+    x = constant(60, (1.0, 1.0, 1.0, 1.0))
+    x[30:] = SPLIT
+    v = np.ones((60, 4), bool)
+    v[5:10, 3] = False  # flagged from cycle 7 to 16, then healing
+    tr = drive(p, x, v)
+    assert tr.flagged[8, 3] and not tr.flagged[30:, 3].any()
+    assert not tr.valid[30:, 3].any() and tr.valid[30:, :3].all()
+    assert not tr.split_suspected.any() and not tr.split_confirmed.any()
+
+
+@req("R-D-4", "R-2.3.4-9")
+def test_a_possibly_oscillating_signal_is_no_candidate_of_the_instantaneous_miscompare():
+    """R-D-4: candidates have no oscillatory indication, also a possible one: while its
+    fault is possible, an oscillating signal far from the vote is not taken out by it."""
+    p = params(miscompare__instant_threshold=1.0)
+    n = 400
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    x[:, 1] += 1.6 * np.sin(14.0 * np.arange(n) / 100)
+    tr = drive(p, x)
+    poss = tr.osc_possible[:, 1]
+    far = np.abs(x[:, 1] - np.r_[0.0, tr.voted[:-1]]) > 1.0
+    assert (poss & far).sum() > 10
+    assert not tr.inst[poss, 1].any()
+    assert tr.inst[~poss & far, 1].any(), "before its possible fault it is taken out"
+
+
+@req("R-D-15", "R-D-11", "R-2.5-1")
+def test_a_signal_without_a_value_is_not_used_while_its_flagged_fault_is_delayed():
+    """docs/voter.md 9.2: a signal with no value is valid only while the consolidation
+    persistence delays its flagged fault, and it is never used: outputs stay finite."""
+    p = params(consolidation__persistence_s=0.05)  # 5 cycles
+    x = constant(20, (3.0, 3.2, 2.9, 3.1))
+    v = np.ones((20, 4), bool)
+    v[:, 3] = False
+    tr = drive(p, x, v)
+    assert tr.flagged[:, 3].all() and tr.valid[:5, 3].all() and not tr.valid[6:, 3].any()
+    assert not tr.used[:, 3].any()
+    assert (tr.voted == 3.0).all() and (tr.faded == 3.0).all() and (tr.quality == 3).all()
+
+
+@req("R-D-16", "R-D-10")
+def test_the_first_vote_is_not_faded_however_late_and_with_one_signal():
+    """The cycle where the voter is primed (first quality > 0) has faded = voted: there is
+    no earlier output to fade from, also after cycles of quality 0 and with one signal."""
+    p = params(consolidation__healing_s=0.05)
+    x = constant(60, (3.0, 3.2, 2.9, 3.1))
+    v = np.ones((60, 4), bool)
+    v[:3] = False  # no signal for 3 cycles: flagged, then healing
+    bank = VoterBank(p)
+    tr = drive(p, x, v, bank=bank)
+    k = int(np.argmax(tr.quality > 0))
+    assert k > 3 and not tr.quality[:k].any() and (tr.faded[:k] == 0.0).all()
+    assert (tr.quality[k:] == 4).all() and (tr.faded[k:] == tr.voted[k:]).all()
+    assert tr.voted[k] == 3.05 and bank.state.primed.all()
+    v = np.zeros((60, 4), bool)
+    v[:, 0] = True
+    bank = VoterBank(p)
+    tr = drive(p, x, v, bank=bank)
+    assert (tr.quality == 1).all() and (tr.voted == 3.0).all() and (tr.faded == 3.0).all()
+    assert bank.state.primed.all()
+
+
+@req("R-D-5", "R-2.3.2-6", "R-D-19")
+def test_the_partner_failure_is_cleared_and_stays_cleared_with_three_valid():
+    """R-D-5: the partner's failure lasts while either of the two has its own indication;
+    once both cleared it is gone from the state, and a later miscompare of its former
+    partner among three valid signals fails only that one (R-2.3.2-6 needs two valid)."""
+    p = params(miscompare__instant_threshold=50.0, miscompare__filter_tau_s=0.2,
+               consolidation__healing_s=0.0)  # fmt: skip
+    n = 500
+    v = np.ones((n, 4), bool)
+    v[:, 2] = False
+    v[:300, 3] = False  # signal 4 comes at 3 s
+    x = constant(n, (3.0, 3.0, 3.0, 3.0))
+    x[100:, 0] = 7.0  # vote 5.0: both 2.0 away, signal 1's filter ahead: it trips first
+    tr = drive(p, x, v)
+    k = int(np.argmax(tr.quality[100:] == 0)) + 100
+    assert tr.miscompare[k, 0] and tr.miscompare[k, 1]
+    frozen = tr.voted[k]
+    x[k + 1 :, :2] = frozen  # both back on the frozen vote: their indications clear
+    x[300:, 3] = frozen
+    x[400:, 0] = frozen + 4.0  # then signal 1 alone miscompares, with three valid
+    bank = VoterBank(p)
+    first = drive(p, x[:400], v[:400], bank=bank)
+    assert not first.miscompare[-100:].any() and first.valid[-50:, [0, 1, 3]].all()
+    assert not bank.state.pair.any()
+    tr = drive(p, x[400:], v[400:], bank=bank)
+    assert tr.miscompare[-1, 0] and not tr.valid[-1, 0]
+    assert not tr.miscompare[:, [1, 3]].any() and tr.valid[:, [1, 3]].all()
