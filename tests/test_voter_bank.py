@@ -311,17 +311,6 @@ def _lane(out: VoterOutput, lane: int) -> VoterOutput:
 
 
 @req("R-D-19", "R-D-20", "R-D-15")
-@pytest.mark.xfail(
-    strict=True,
-    reason="defect reported to the lead: a lane's consolidation fault counter depends on "
-    "the other lanes' parameters. With consolidation persistence 0 in every lane the "
-    "bank's parameter is the int 0 and consolidate() takes its shortcut, which never "
-    "writes the counter; in a bank whose lanes differ it is an array and the counter "
-    "counts each cycle a fault is present. A lane taken mid-fault from such a bank keeps "
-    "that count for ever in a one-lane voter, and after a reload to a persistence > 0 "
-    "a fault shorter than the persistence, present in the first cycle, latches at once "
-    "(gateway/voter/consolidation.py line 36, gateway/voter/bank.py _param)",
-)
 def test_lane_taken_from_a_mixed_bank_goes_on_as_a_one_lane_voter():
     """A lane's state taken out of a bank whose lanes have other parameters and continued
     in a one-lane voter with its own parameters goes on exactly as that lane would have

@@ -33,11 +33,11 @@ def consolidate(
         latched = latched & ~reset
         fault_count = np.where(reset, 0, fault_count)
         heal_count = np.where(reset, 0, heal_count)
-    if isinstance(persistence, int) and persistence == 0:
-        latched = latched | fault  # no persistence: at once (the counter stays 0)
-    else:
-        fault_count = np.where(fault, fault_count + 1, 0)
-        latched = latched | (fault & (fault_count > persistence))
+    # the counter counts the cycles a fault has been present whatever the persistence
+    # (0 included, where the validity drops at once), so that a lane's state does not
+    # depend on the other lanes' parameters nor on the parameters it is reloaded with
+    fault_count = np.where(fault, fault_count + 1, 0)
+    latched = latched | (fault & (fault_count > persistence))
     heal_count = np.where(fault | ~latched, 0, heal_count + 1)
     healed = heal_count > healing
     latched = latched & ~healed
