@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 import pytest
-from kit.voter import constant, drive, mapping, params
+from kit.voter import Trace, constant, drive, mapping, params
 
 from gateway.errors import ParamsError
 from gateway.paramfile import params_from_mapping
@@ -913,10 +913,9 @@ def test_each_lane_is_a_one_lane_voter_of_its_own(lanes, n):
     r = np.stack([s[2] for s in scripts], axis=1)
     together = VoterBank(plist).run(x, v, r)
     for lane in range(lanes):
-        alone = drive(plist[lane], *scripts[lane])
+        alone, got = drive(plist[lane], *scripts[lane]), Trace(together, lane)
         for name in VoterOutput.__dataclass_fields__:
-            got = np.array([getattr(o, name)[lane] for o in together])
-            assert np.array_equal(got, getattr(alone, name), equal_nan=True), (lane, name)
+            assert np.array_equal(getattr(got, name), getattr(alone, name)), (lane, name)
     # the lanes are not alike: a bank that voted one lane for all would not pass
     voted = np.array([o.voted for o in together])
     assert len({tuple(np.round(voted[:, k], 9)) for k in range(lanes)}) == lanes

@@ -210,53 +210,35 @@ def test_a_numpy_scalar_that_is_no_real_number_is_named_as_its_python_value(bad,
     )
 
 
-DATETIMES = [np.datetime64(1, "ns"), np.datetime64(2, "ns"), np.datetime64(3, "ns")]
-
-
 @pytest.mark.req("R-D-18")
-def test_datetime_input_is_refused_naming_the_element():
-    """A datetime64[ns] array is not numbers: refused, and the error names its first element
-    (numpy's form or the Python value it holds), never some internal placeholder."""
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.array([1, 2, 3, 1], "datetime64[ns]"),
+        np.array([1, 2, 3, 1], "datetime64[D]"),
+        np.array([1, 2, 3, 1], "timedelta64[ns]"),
+        np.array([3, 2, 1, 3], "timedelta64[s]"),
+    ],
+    ids=["datetime-ns", "datetime-D", "timedelta-ns", "timedelta-s"],
+)
+def test_date_times_and_durations_are_refused_naming_the_first_element_never_as_a_number(bad):
+    """A date-time or a duration is no real number, though numpy makes a timedelta64 an
+    integer and the .item() of a [ns] one is a bare int: refused in every input, and the
+    error names its first element (numpy's form or the Python value it holds), never some
+    internal placeholder and never as a number ("got 1 (int)" would name an allowed 0/1)."""
     bank = VoterBank(params())
-    x = np.array([*DATETIMES, DATETIMES[0]])
-    first = x.flat[0]
+    first = bad.flat[0]
     for name, what, args in [
-        ("values", "real numbers", (x, OK, 0)),
-        ("validities", "0/1 or booleans", (BASE, x, 0)),
-        ("reset", "0/1 or booleans", (BASE, OK, x[:1])),
+        ("values", "real numbers", (bad, OK, 0)),
+        ("validities", "0/1 or booleans", (BASE, bad, 0)),
+        ("reset", "0/1 or booleans", (BASE, OK, bad[:1])),
     ]:
         msg = _refusal(bank.step, *args)
         head = f"{name} must be {what}, got "
         assert msg.startswith(head) and "\n" not in msg, msg
         shown = msg[len(head) :]
         assert shown.startswith((repr(first), repr(first.item()) + " ")), msg
-
-
-@pytest.mark.req("R-D-18")
-@pytest.mark.parametrize(
-    "bad",
-    [
-        np.array([1, 1, 1, 1], "datetime64[ns]"),
-        np.array([1, 1, 1, 1], "datetime64[D]"),
-        np.array([1, 1, 1, 1], "timedelta64[ns]"),
-        np.array([3, 3, 3, 3], "timedelta64[s]"),
-    ],
-    ids=["datetime-ns", "datetime-D", "timedelta-ns", "timedelta-s"],
-)
-def test_date_times_and_durations_are_refused_and_never_named_as_a_number(bad):
-    """A date-time or a duration is no real number, though numpy makes a timedelta64 an
-    integer and the .item() of a [ns] one is a bare int: refused in every input, and the
-    error never shows it as a number ("got 1 (int)" would name an allowed 0/1)."""
-    bank = VoterBank(params())
-    for name, args in [
-        ("values", (bad.astype(bad.dtype), OK, 0)),
-        ("validities", (BASE, bad, 0)),
-        ("reset", (BASE, OK, bad[:1])),
-    ]:
-        msg = _refusal(bank.step, *args)
-        assert msg.startswith(f"{name} must be ") and "\n" not in msg, msg
         assert not msg.endswith(("(int)", "(float)", "(bool)")), msg
-        shown = msg.split(", got ", 1)[1]
         assert "time" in shown or "date" in shown, msg
 
 

@@ -14,7 +14,7 @@ from dataclasses import fields
 
 import numpy as np
 import pytest
-from kit.voter import params
+from kit.voter import assert_same_fields, params, tile_lanes
 
 from gateway.voter import BankState, Params, VoterBank, VoterOutput
 
@@ -114,8 +114,7 @@ def _busy_run(bank: VoterBank, n: int = 400) -> None:
     r = np.zeros(n, bool)
     r[290] = True  # clears the split
     x[320:360, 3] = 7.0  # persistent miscompare
-    bank.run(np.tile(x[:, None], (1, bank.lanes, 1)), np.tile(v[:, None], (1, bank.lanes, 1)),
-             np.tile(r[:, None], (1, bank.lanes)))  # fmt: skip
+    bank.run(*tile_lanes(x, v, r, bank.lanes))
 
 
 @req("R-D-10", "R-D-19", "R-D-9")
@@ -160,30 +159,10 @@ def test_power_on_snapshot_is_the_documented_initial_state():
         x = np.tile(np.array(SPREAD), (30, lanes, 1))
         v, r = np.ones((30, lanes, 4), bool), np.zeros((30, lanes), bool)
         for a, b in zip(busy.run(x, v, r), fresh.run(x, v, r), strict=True):
-            _assert_same_output(a, b, "after power-on restore")
+            assert_same_fields(a, b, "after power-on restore")
 
 
 # -- restore mid-fault, then continue (R-D-19) -------------------------------------------
-
-
-def _same(x: np.ndarray, y: np.ndarray) -> bool:
-    return (
-        x.dtype == y.dtype
-        and x.shape == y.shape
-        and np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
-    )
-
-
-def _assert_same_output(a: VoterOutput, b: VoterOutput, where: object) -> None:
-    for f in fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        assert _same(x, y), (where, f.name, x, y)
-
-
-def _assert_same_state(a: BankState, b: BankState, where: object) -> None:
-    for f in fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        assert _same(x, y), (where, f.name, x, y)
 
 
 def _restore_everywhere(p: Params, x: np.ndarray, v: np.ndarray, r: np.ndarray,
@@ -200,8 +179,8 @@ def _restore_everywhere(p: Params, x: np.ndarray, v: np.ndarray, r: np.ndarray,
     for k in range(len(x) - ahead):
         probe.state = states[k]
         for j in range(k + 1, k + 1 + ahead):
-            _assert_same_output(probe.step(x[j], v[j], r[j]), outs[j], (k, j))
-            _assert_same_state(probe.state, states[j], (k, j))
+            assert_same_fields(probe.step(x[j], v[j], r[j]), outs[j], (k, j))
+            assert_same_fields(probe.state, states[j], (k, j))
 
 
 FAST = {
@@ -294,9 +273,7 @@ def test_no_transition_time_fades_nothing_and_computes_no_invalid_number():
         warnings.simplefilter("error")
         for bank in (VoterBank(p0), VoterBank([p0, pt])):
             lanes = bank.lanes
-            outs = bank.run(np.tile(x[:, None], (1, lanes, 1)),
-                            np.tile(v[:, None], (1, lanes, 1)),
-                            np.tile(r[:, None], (1, lanes)))  # fmt: skip
+            outs = bank.run(*tile_lanes(x, v, r, lanes))
             for o in outs:
                 assert o.faded[0] == o.voted[0]
             assert any(o.faded[-1] != o.voted[-1] for o in outs) == (lanes == 2)
@@ -329,7 +306,7 @@ def test_lane_taken_from_a_mixed_bank_goes_on_as_a_one_lane_voter():
     alone.state = mixed.state.take([0])
     for k in range(cut + 1, n):
         both = mixed.step(np.stack([x[k], x[k]]), np.stack([v[k], v[k]]), np.stack([r[k], r[k]]))
-        _assert_same_output(alone.step(x[k], v[k], r[k]), _lane(both, 0), k)
+        assert_same_fields(alone.step(x[k], v[k], r[k]), _lane(both, 0), k)
     # a reload of both to a persistence of 3 cycles at once followed by a range fault of
     # 2 cycles: shorter than the persistence, it must not fail the signal
     a, b = VoterBank(p3), VoterBank(p3)
@@ -337,5 +314,5 @@ def test_lane_taken_from_a_mixed_bank_goes_on_as_a_one_lane_voter():
     y, w, q = _scenario(20)
     y[0:2, 0] = -12.0  # from the first cycle after the reload
     for k in range(20):
-        _assert_same_output(a.step(y[k], w[k], q[k]), b.step(y[k], w[k], q[k]), ("reload", k))
-    _assert_same_state(alone.state, mixed.state.take([0]), "continued")
+        assert_same_fields(a.step(y[k], w[k], q[k]), b.step(y[k], w[k], q[k]), ("reload", k))
+    assert_same_fields(alone.state, mixed.state.take([0]), "continued")

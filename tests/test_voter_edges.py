@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from kit.voter import constant, drive, params
+from kit.voter import assert_same_fields, constant, drive, params
 
 from gateway.voter import BankState, VoterBank
 from gateway.voter.window import SlidingCount
@@ -674,11 +674,6 @@ def test_state_into_a_two_lane_bank_of_other_parameters_continues_each_lane():
 SPLIT = (0.0, 0.125, 2.125, 2.25)  # median 1.125: distances 1.125, 1.0, 1.0, 1.125
 
 
-def _same_outputs(a, b) -> None:
-    for name in a.__dataclass_fields__:
-        assert (getattr(a, name) == getattr(b, name)).all(), name
-
-
 @req("R-D-18")
 def test_step_takes_lists_and_arrays_mixed_and_checks_what_is_no_float_or_bool_array():
     """Any mix of lists and arrays is accepted; a non-float64 or non-bool array is checked.
@@ -697,7 +692,7 @@ def test_step_takes_lists_and_arrays_mixed_and_checks_what_is_no_float_or_bool_a
         (np.array(x), ones, [0]),
         (np.array(x), np.ones((1, 4), np.int64), np.zeros(1, np.int64)),
     ):
-        _same_outputs(VoterBank(p).step(values, validities, reset), want)
+        assert_same_fields(VoterBank(p).step(values, validities, reset), want)
     bank = VoterBank(p)
     bad_values = np.array([["x", 3.0, 3.0, 3.0]], dtype=object)
     with pytest.raises(ValueError, match=r"^values must be real numbers, got 'x' \(str\)$"):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -62,3 +63,27 @@ def drive(
 
 def constant(n: int, row: Sequence[float] = (3.4, 3.2, 3.0, 2.9)) -> np.ndarray:
     return np.tile(np.asarray(row, dtype=float), (n, 1))
+
+
+def assert_same_fields(a: Any, b: Any, where: object = "") -> None:
+    """Two VoterOutputs (or two BankStates) alike in every field: dtype, shape and values,
+    NaN equal to NaN. What "goes on exactly as" means in R-D-19 and R-D-20."""
+    for f in fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        same = (
+            x.dtype == y.dtype
+            and x.shape == y.shape
+            and np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
+        )
+        assert same, (where, f.name, x, y)
+
+
+def tile_lanes(
+    x: np.ndarray, v: np.ndarray, r: np.ndarray, lanes: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One lane's (n, 4) values and validities and (n,) Reset, the same in every lane."""
+    return (
+        np.tile(x[:, None], (1, lanes, 1)),
+        np.tile(v[:, None], (1, lanes, 1)),
+        np.tile(r[:, None], (1, lanes)),
+    )
