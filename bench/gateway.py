@@ -65,9 +65,9 @@ TARGET_LATENCY_P99 = 0.25e-3
 
 def load(nvars: int, mode: str | None = None) -> Any:
     """The 1-variable embedded demo config or the 16-variable bench fixture, built
-    (:class:`gateway.builder.Gateway`)."""
-    from gateway.builder import build
-    from gateway.config import default_config, load_config
+    (:class:`gateway.daemon.builder.Gateway`)."""
+    from gateway.daemon.builder import build
+    from gateway.files.config import default_config, load_config
 
     if nvars == 1:
         config = default_config()
@@ -93,7 +93,7 @@ def steady_values(config: Any) -> list[list[float]]:
 def steady_scenario(config: Any) -> Any:
     """The simulator's scenario of steady sensors (:func:`steady_values`), all valid, one
     second long (the sender loops it), each cycle's frames SENSOR_PHASE into the cycle."""
-    from gateway.simulate import parse_scenario
+    from gateway.tools.simulate import parse_scenario
 
     variables = {}
     for var, values in zip(config.variables, steady_values(config)):
@@ -109,14 +109,14 @@ class SensorSender:
     """The simulator's frames of steady sensors, sent on the loop's slot grid.
 
     One second of the scenario is simulated (and encoded) before the run; the player
-    of ``quadvote play`` (:class:`gateway.play.Player`) loops it on its own grid
-    (:func:`gateway.play.timeline`), each frame at an absolute deadline from the
+    of ``quadvote play`` (:class:`gateway.tools.play.Player`) loops it on its own grid
+    (:func:`gateway.tools.play.timeline`), each frame at an absolute deadline from the
     origin, so the sender does the same work per cycle as a sensor does: sends.
     """
 
     def __init__(self, config: Any, db: Any, bus: Any) -> None:
-        from gateway.play import Pacer, Player
-        from gateway.simulate import Simulation
+        from gateway.tools.play import Pacer, Player
+        from gateway.tools.simulate import Simulation
 
         self.config = config
         sim = Simulation(steady_scenario(config), config, db)
@@ -134,7 +134,7 @@ class SensorSender:
         self.player.request_stop()
 
     def run(self, duration: float, start: float | None = None) -> None:
-        from gateway.play import timeline
+        from gateway.tools.play import timeline
 
         period = 1.0 / self.config.rate_hz
         origin = start or time.monotonic()
@@ -309,13 +309,14 @@ def run_gateway(
 
     ``on_loop(loop)`` is called before the loop starts (the in-process sensors use it
     to lock their phase to the loop's slot grid)."""
-    from gateway.bus import GatewayBus
+    from gateway.canbus.bus import GatewayBus
+    from gateway.daemon.loop import Loop
 
     config, pipeline, settings = gw.config, gw.pipeline, gw.settings
     if floor:  # the same lanes, the same parameters: only the step is cached
         pipeline.bank = CachedBank(pipeline.bank)
     bus = GatewayBus.open(bus_config, pipeline.can_filters())
-    loop = gw.loop(bus)  # freeze_gc on, as the daemon runs
+    loop = Loop.of(gw, bus)  # freeze_gc on, as the daemon runs
     if on_loop is not None:
         on_loop(loop)
     warmup = 0.5  # imports, first numpy calls, caches: not what a cycle costs
@@ -345,8 +346,8 @@ def run_gateway(
 
 
 def inproc(nvars: int, mode: str, duration: float, floor: bool = False) -> Result:
-    from gateway.bus import GatewayBus
-    from gateway.config import BusConfig
+    from gateway.canbus.bus import GatewayBus
+    from gateway.files.config import BusConfig
 
     gw = load(nvars, mode)
     channel = f"bench-{uuid.uuid4().hex[:8]}"
@@ -401,7 +402,7 @@ def setup_loopback_multicast() -> None:
 
 def sensors_process(args: argparse.Namespace) -> int:
     """The child of (b): sends the sensor frames over udp_multicast."""
-    from gateway.bus import GatewayBus
+    from gateway.canbus.bus import GatewayBus
 
     gw = load(args.variables_one)
     bus = GatewayBus.open(multicast_bus(args.port))
@@ -419,7 +420,7 @@ def multicast_bus(port: int) -> Any:
     """The bus section of (b): python-can's udp_multicast on our group and ``port``."""
     from types import MappingProxyType
 
-    from gateway.config import BusConfig
+    from gateway.files.config import BusConfig
 
     return BusConfig("udp_multicast", GROUP, options=MappingProxyType({"port": port}))
 
@@ -468,11 +469,11 @@ CAPACITY_MULTIPLES = (0.5, 1, 2, 3, 4, 6, 8)
 
 def flood_process(args: argparse.Namespace) -> int:
     """The child of (c): the 16 variables' sensor frames at ``--rate`` frames/s."""
-    from gateway.bus import open_bus
+    from gateway.canbus.bus import open_bus
 
     gw = load(16)
     bus = open_bus(multicast_bus(args.port))
-    from gateway.codec import InputEncoder
+    from gateway.canbus.codec import InputEncoder
 
     enc = InputEncoder(gw.config, gw.db)
     values = steady_values(gw.config)
@@ -715,7 +716,7 @@ def main(argv: list[str] | None = None) -> int:
     if args._watch:
         return watch_process(args.duration)
     if args.rt or args.cpu_latency is not None:
-        from gateway import rt
+        from gateway.daemon import rt
 
         applied = rt.apply(
             priority=args.rt or None, lock=bool(args.rt), cpu_latency_us=args.cpu_latency

@@ -96,10 +96,10 @@ def generate(config: Path, seconds: float, fmt: str, cache: Path, base: float) -
     """The log of ``seconds``: simulated for ``base`` seconds (the short log), and a longer
     one made of the short one repeated, each copy shifted by ``base`` (the simulator's
     DBC encoding costs ~30 us a frame: an hour of 16 variables would take 12 minutes)."""
-    from gateway.builder import load
-    from gateway.logs import iter_frames
-    from gateway.logs.write import LogWriter
-    from gateway.simulate import Simulation, parse_scenario, write_simulation
+    from gateway.daemon.builder import load
+    from gateway.files.logs import iter_frames
+    from gateway.files.logs.write import LogWriter
+    from gateway.tools.simulate import Simulation, parse_scenario, write_simulation
 
     out = cache / f"{config.stem}-{seconds:g}s.{fmt}"
     if out.exists():
@@ -136,9 +136,9 @@ REPLAY = (
 
 STAGES = (
     "import sys, time\n"
-    "from gateway.builder import load\n"
-    "from gateway.logs import read_logs\n"
-    "from gateway.stepper import Stepper\n"
+    "from gateway.daemon.builder import load\n"
+    "from gateway.files.logs import read_logs\n"
+    "from gateway.core.stepper import Stepper\n"
     "log, config = sys.argv[1], sys.argv[2]\n"
     "t = time.perf_counter()\n"
     "n = sum(1 for _ in read_logs([log]))\n"
@@ -164,10 +164,10 @@ BUDGET_FRAMES = 400_000
 BUDGET = (
     "import itertools, os, sys, tempfile, time\n"
     "import can\n"
-    "from gateway.builder import load\n"
-    "from gateway.logs import read_logs\n"
-    "from gateway.logs.write import LogWriter\n"
-    "from gateway.stepper import Stepper\n"
+    "from gateway.daemon.builder import load\n"
+    "from gateway.files.logs import read_logs\n"
+    "from gateway.files.logs.write import LogWriter\n"
+    "from gateway.core.stepper import Stepper\n"
     "log, config, n = sys.argv[1], sys.argv[2], int(sys.argv[3])\n"
     "cpu = time.process_time\n"
     "t = cpu(); k = sum(1 for _ in itertools.islice(can.LogReader(log), n)); floor = cpu() - t\n"

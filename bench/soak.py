@@ -3,7 +3,7 @@
     python bench/soak.py                       # 10 million input frames (several minutes)
     python bench/soak.py --frames 500000       # quick
 
-The gateway is built as the daemon builds it (:func:`gateway.builder.build` on
+The gateway is built as the daemon builds it (:func:`gateway.daemon.builder.build` on
 the bench config, the virtual bus, the record behind its writer thread) and
 driven by the stepping core on virtual time, as fast as the machine goes: the
 run is the same on a loaded machine, and 10 million frames take minutes, not
@@ -72,8 +72,8 @@ def rss_kib() -> int:
 def build(record: Path, rate_hz: float) -> Any:
     import yaml
 
-    from gateway.builder import build as build_gateway
-    from gateway.config import parse_config
+    from gateway.daemon.builder import build as build_gateway
+    from gateway.files.config import parse_config
 
     base = ROOT / "config"
     data = yaml.safe_load((base / "bench.yaml").read_text())
@@ -89,8 +89,8 @@ class Traffic:
     """The frames of one cycle: sensors with the fault schedule, Resets, foreign, bad."""
 
     def __init__(self, gw: Any) -> None:
-        from gateway.codec import InputEncoder
-        from gateway.dbc import physical_limits
+        from gateway.canbus.codec import InputEncoder
+        from gateway.canbus.dbc import physical_limits
 
         self.config = gw.config
         self.db = gw.db
@@ -201,9 +201,9 @@ def main() -> int:
     )
     args = ap.parse_args()
 
-    from gateway.clock import Clock
-    from gateway.pipeline import FaultEvent
-    from gateway.reset import LocalRequest, Peer, ResetInbox
+    from gateway.canbus.clock import Clock
+    from gateway.core.pipeline import FaultEvent
+    from gateway.core.reset import LocalRequest, Peer, ResetInbox
 
     tmp = Path(tempfile.mkdtemp(prefix="quadvote-soak-"))
     record = tmp / "soak.sqlite"

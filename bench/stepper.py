@@ -48,10 +48,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def measure(nvars: int, cycles: int) -> tuple[float, float, int]:
     """Median seconds per cycle (by hand, stepper) and the frames per cycle."""
-    from gateway.builder import build
-    from gateway.codec import InputEncoder
-    from gateway.config import default_config, load_config
-    from gateway.stepper import Stepper
+    from gateway.canbus.codec import InputEncoder
+    from gateway.core.stepper import Stepper
+    from gateway.daemon.builder import build
+    from gateway.files.config import default_config, load_config
 
     config = default_config() if nvars == 1 else load_config(ROOT / "tests/fixtures/bench16.yaml")
     gw = build(config, mode="frame")

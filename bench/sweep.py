@@ -37,12 +37,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gateway.builder import load  # noqa: E402
-from gateway.simulate import Simulation, parse_scenario, write_simulation  # noqa: E402
-from gateway.sweep import engine  # noqa: E402
-from gateway.sweep.grid import parse_grid  # noqa: E402
-from gateway.sweep.run import sweep  # noqa: E402
-from gateway.sweep.score import step_lanes  # noqa: E402
+from gateway.daemon.builder import load  # noqa: E402
+from gateway.tools.simulate import Simulation, parse_scenario, write_simulation  # noqa: E402
+from gateway.tools.sweep import engine  # noqa: E402
+from gateway.tools.sweep.grid import parse_grid  # noqa: E402
+from gateway.tools.sweep.run import sweep  # noqa: E402
+from gateway.tools.sweep.score import step_lanes  # noqa: E402
 from gateway.voter import VoterBank  # noqa: E402
 
 CONFIG = ROOT / "config" / "bench.yaml"

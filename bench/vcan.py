@@ -64,7 +64,8 @@ def write_log(path: Path, cycles: int, config, db) -> None:  # type: ignore[no-u
 
 def cost(cycles: int) -> int:
     """The loop in this process on vcan, steady sensors from canplayer: CPU per cycle."""
-    from gateway import builder
+    from gateway.daemon import builder
+    from gateway.daemon.loop import Loop
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-vcan-"))
     config, db = vk.load_vm()
@@ -74,7 +75,7 @@ def cost(cycles: int) -> int:
     try:
         gw = builder.load(vk.config_vm(tmp), channel=vk.IFACE)
         bus = gw.open_bus()
-        loop = gw.loop(bus)
+        loop = Loop.of(gw, bus)
         t0 = time.process_time()
         stats = loop.run(cycles / vk.RATE_HZ)
         cpu = time.process_time() - t0

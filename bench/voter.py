@@ -1,6 +1,6 @@
 """Voter bank benchmark: cost per cycle (B = 1) and per lane-cycle (B = 64, 1024, 4096).
 
-The work: a 10-minute, 100 Hz recording with faults (gateway.scenario.fault_mix:
+The work: a 10-minute, 100 Hz recording with faults (gateway.core.scenario.fault_mix:
 spikes, drifts, freezes, in-band oscillations, saturation, out-of-range,
 dropouts, NaN, 2-by-2 splits and Resets), voted by B lanes. B = 1 uses the
 paper's parameters; B > 1 is a parameter sweep, each lane a different
@@ -39,8 +39,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import gateway  # noqa: E402
-from gateway.paramfile import load_params, params_from_mapping  # noqa: E402
-from gateway.scenario import fault_mix  # noqa: E402
+from gateway.core.scenario import fault_mix  # noqa: E402
+from gateway.files.paramfile import load_params, params_from_mapping  # noqa: E402
 from gateway.voter import Params, VoterBank  # noqa: E402
 
 #: the tests' oracle itself, loaded from its file (not a copy, and no sys.path change)

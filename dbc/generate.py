@@ -9,7 +9,7 @@ the committed files equal this script's output.
 
 The sensor frames are this script's own (the bench's simulated sensors). The
 gateway's own frames, the Reset command, the voted outputs and the status frame,
-are made by :mod:`gateway.dbcgen` from the gateway config, exactly as
+are made by :mod:`gateway.canbus.dbcgen` from the gateway config, exactly as
 ``quadvote dbc`` makes them for a user's config: config/bench.yaml for the bench
 database, the generated bench16.yaml for the benchmark's.
 
@@ -22,7 +22,7 @@ and profile 1's offset 0), and the alive counter alone (``profile: alive``).
 
 ``config/bench-e2e.yaml`` runs the bench with E2E profile 1 on every sensor; the
 frames it adds, a protected Reset command and the E2E status frame, are made by
-:mod:`gateway.dbcgen` from it into ``dbc/quadvote_e2e.dbc``, exactly as
+:mod:`gateway.canbus.dbcgen` from it into ``dbc/quadvote_e2e.dbc``, exactly as
 ``quadvote dbc -c config/bench-e2e.yaml -o dbc/quadvote_e2e.dbc`` writes them.
 """
 
@@ -34,10 +34,10 @@ from pathlib import Path
 
 import cantools
 
-from gateway import dbcgen
-from gateway.config import load_config, parse_config
-from gateway.dbcgen import MessageDef, Nodes, SignalDef
-from gateway.yamlfile import parse_yaml
+from gateway.canbus import dbcgen
+from gateway.canbus.dbcgen import MessageDef, Nodes, SignalDef
+from gateway.files.config import load_config, parse_config
+from gateway.files.yamlfile import parse_yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -26,7 +26,7 @@ from typing import Any
 
 from hypothesis import strategies as st
 
-from gateway.paramfile import params_from_mapping
+from gateway.files.paramfile import params_from_mapping
 from gateway.voter.params import Params
 
 FAULT_KINDS = (

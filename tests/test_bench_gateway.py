@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from kit import ROOT
 
-from gateway.loop import Incident, LoopStats
-from gateway.paramfile import load_params
+from gateway.daemon.loop import Incident, LoopStats
+from gateway.files.paramfile import load_params
 from gateway.voter import VoterBank
 
 

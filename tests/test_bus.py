@@ -1,4 +1,4 @@
-"""gateway.bus over python-can's virtual interface (no mocks)."""
+"""gateway.canbus.bus over python-can's virtual interface (no mocks)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import uuid
 import can
 import pytest
 
-from gateway.bus import GatewayBus, bus_kwargs, is_gone, link_is_up, open_bus
-from gateway.config import BusConfig
+from gateway.canbus.bus import GatewayBus, bus_kwargs, is_gone, link_is_up, open_bus
 from gateway.errors import BusError
+from gateway.files.config import BusConfig
 
 
 def channel() -> str:

@@ -30,8 +30,8 @@ SCRIPT = textwrap.dedent(
     """
     import json, logging, subprocess, sys, time
     import can
-    from gateway.bus import GatewayBus
-    from gateway.config import BusConfig
+    from gateway.canbus.bus import GatewayBus
+    from gateway.files.config import BusConfig
 
     def sh(cmd):
         subprocess.run(cmd, shell=True, check=True)
@@ -111,7 +111,7 @@ def test_the_daemon_logs_and_records_one_outage(tmp_path: Path) -> None:
     err = (tmp_path / "err.log").read_text()
     assert out.returncode == 0, out.stderr + err
     assert err.count("interface lost") == 1 and err.count("interface back") == 1, err
-    from gateway.record import read_events
+    from gateway.files.record import read_events
 
     kinds = [e.kind for e in read_events(record)]
     assert kinds.count("bus_lost") == 1 and kinds.count("bus_restored") == 1, kinds

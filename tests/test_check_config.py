@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 from kit import BENCH16_YAML, BENCH_DBC, BENCH_YAML, bench_dict, write_config
 
+from gateway.canbus.dbc import check, load_config_dbc, load_dbc, require_valid
 from gateway.cli import main
-from gateway.config import load_config
-from gateway.dbc import check, load_config_dbc, load_dbc, require_valid
 from gateway.errors import DbcError
+from gateway.files.config import load_config
 
 
 def report_for(tmp_path: Path, data: dict):

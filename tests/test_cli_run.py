@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 from kit import write_config
 
-from gateway.record import read_events
+from gateway.files.record import read_events
 
 QUADVOTE = [sys.executable, "-m", "gateway"]
 
@@ -250,8 +250,8 @@ def test_run_logs_for_journald_without_timestamps(tmp_path: Path) -> None:
 
 
 def test_record_path_under_systemd(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from gateway.config import load_config
-    from gateway.record import record_path
+    from gateway.files.config import load_config
+    from gateway.files.record import record_path
 
     beside = load_config(write_config(tmp_path, record="bench.db"))
     elsewhere = load_config(write_config(tmp_path, name="b.yaml", record="/var/tmp/x.sqlite"))

@@ -11,18 +11,18 @@ import numpy as np
 import pytest
 from kit import BENCH16_DBC, BENCH16_YAML, BENCH_DBC, BENCH_YAML, bench_config
 
-from gateway._fastpath import PackPlan, VectorPacker
-from gateway.codec import (
+from gateway.canbus._fastpath import PackPlan, VectorPacker
+from gateway.canbus.codec import (
     InputEncoder,
     OutputEncoder,
     RawSpec,
     decode,
     packer,
 )
-from gateway.config import load_config
-from gateway.dbc import load_config_dbc, load_dbc
+from gateway.canbus.dbc import load_config_dbc, load_dbc
+from gateway.core.pipeline import Pipeline
 from gateway.errors import InputError
-from gateway.pipeline import Pipeline
+from gateway.files.config import load_config
 
 
 @pytest.fixture(scope="module")
@@ -145,7 +145,7 @@ def test_output_frames_carry_bytes_and_both_constructors_agree(monkeypatch) -> N
     the keyword fallback of the vector packer builds the same frames as the fast path."""
     import copy
 
-    from gateway import _fastpath
+    from gateway.canbus import _fastpath
 
     cfg = load_config(BENCH16_YAML)
     db = load_config_dbc(cfg)

@@ -9,8 +9,8 @@ import pytest
 import yaml
 from kit import BENCH16_YAML, BENCH_YAML, bench_dict, write_config
 
-from gateway.config import GatewayConfig, default_config, load_config
 from gateway.errors import ConfigError, ParamsError
+from gateway.files.config import GatewayConfig, default_config, load_config
 
 
 def load(tmp_path: Path, data: dict) -> GatewayConfig:
@@ -290,7 +290,7 @@ def test_with_bus_override() -> None:
 
 
 def test_loop_keys_reach_the_loop_settings(tmp_path: Path) -> None:
-    from gateway.stepper import LoopSettings
+    from gateway.core.stepper import LoopSettings
 
     data = bench_dict()
     data.update(status_every=10, late_threshold_s=0.002, mode="frame")

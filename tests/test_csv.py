@@ -11,10 +11,10 @@ import pytest
 from kit.paths import ROOT
 
 from gateway.cli import main
-from gateway.csvio import OUTPUT_COLUMNS, read_inputs
+from gateway.core.scenario import paper_section4
 from gateway.errors import InputError
-from gateway.paramfile import load_params
-from gateway.scenario import paper_section4
+from gateway.files.csvio import OUTPUT_COLUMNS, read_inputs
+from gateway.files.paramfile import load_params
 from gateway.voter import VoterBank
 
 PARAMS = str(ROOT / "config" / "params" / "paper.yaml")

@@ -48,7 +48,7 @@ def test_databases_are_realistic() -> None:
 
 
 def test_the_bench_health_frame_carries_every_counter_the_heartbeat_has_no_room_for() -> None:
-    from gateway.config import STATUS_ROLES
+    from gateway.files.config import STATUS_ROLES
 
     db = cantools.database.load_file(str(BENCH_DBC), strict=True)
     status, health = db.get_message_by_name("QV_Status"), db.get_message_by_name("QV_Health")

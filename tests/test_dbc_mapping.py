@@ -22,12 +22,12 @@ import pytest
 import yaml
 from kit import ROOT, write_config
 
-from gateway.builder import build
+from gateway.canbus.codec import InputEncoder
+from gateway.canbus.dbc import check, describe_lanes, load_config_dbc, load_dbc
 from gateway.cli import main
-from gateway.codec import InputEncoder
-from gateway.config import load_config
-from gateway.dbc import check, describe_lanes, load_config_dbc, load_dbc
+from gateway.daemon.builder import build
 from gateway.errors import DbcError
+from gateway.files.config import load_config
 
 FIXTURES = ROOT / "tests" / "fixtures" / "dbc"
 LAYOUTS = ("vw_mqb", "tesla_model3_party", "abs", "multiplex_2")

@@ -1,4 +1,4 @@
-"""``quadvote dbc`` and gateway.dbcgen: ids, layout, scaling, and the refusals."""
+"""``quadvote dbc`` and gateway.canbus.dbcgen: ids, layout, scaling, and the refusals."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import pytest
 import yaml
 from kit import BENCH_DBC, BENCH_YAML, ROOT, bench_dict, write_config
 
-from gateway import dbcgen
+from gateway.canbus import dbcgen
+from gateway.canbus.dbc import check, load_config_dbc, load_dbc, load_dbcs
 from gateway.cli import main
-from gateway.config import load_config
-from gateway.dbc import check, load_config_dbc, load_dbc, load_dbcs
 from gateway.errors import DbcError
+from gateway.files.config import load_config
 
 FIXTURES = ROOT / "tests" / "fixtures" / "dbc"
 

@@ -1,4 +1,4 @@
-"""The input decode fast path (gateway._fastpath.signal_unpacker) against cantools' decode.
+"""The input decode fast path (gateway.canbus._fastpath.signal_unpacker) against cantools' decode.
 
 The fast path must be cantools' ``Message.decode`` (numbers, no choices) for every
 layout it takes, and must not take any other: random layouts of both byte orders
@@ -24,11 +24,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from kit import BENCH16_YAML, BENCH_YAML, ROOT
 
-from gateway import _fastpath
-from gateway.codec import values_decoder
-from gateway.config import load_config
-from gateway.dbc import load_config_dbc, load_dbc
-from gateway.pipeline import Pipeline
+from gateway.canbus import _fastpath
+from gateway.canbus.codec import values_decoder
+from gateway.canbus.dbc import load_config_dbc, load_dbc
+from gateway.core.pipeline import Pipeline
+from gateway.files.config import load_config
 
 DBC_FILES = sorted([*(ROOT / "tests" / "fixtures").rglob("*.dbc"), *(ROOT / "dbc").glob("*.dbc")])
 FIXTURE_CONFIGS = [
@@ -336,7 +336,7 @@ def test_the_pipeline_on_the_fast_path_equals_it_on_cantools(
 
 def test_a_replay_names_the_inputs_not_on_the_fast_path(tmp_path: Path, capsys: Any) -> None:
     from gateway.cli import main
-    from gateway.logs.write import LogWriter
+    from gateway.files.logs.write import LogWriter
 
     config = ROOT / "tests" / "fixtures" / "dbc" / "multiplex_2.yaml"
     db = load_config_dbc(load_config(config))

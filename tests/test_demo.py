@@ -1,6 +1,6 @@
 """``quadvote demo``: what it tells, on the stepping core with a virtual clock.
 
-The summary (stdout) is built from a :class:`gateway.demo.timeline.Timeline`; a
+The summary (stdout) is built from a :class:`gateway.tools.demo.timeline.Timeline`; a
 virtual run of the embedded scenario gives the same timeline on any machine, so
 these tests pass under any load. One test (marker ``realtime``) plays the live
 demo and checks that what it says about real time is true of the run it made.
@@ -20,16 +20,22 @@ import pytest
 import yaml
 from kit import ROOT
 
-from gateway.builder import build
 from gateway.cli import main
-from gateway.config import default_config
-from gateway.demo import paper
-from gateway.demo.calibrate import Calibration, calibrate
-from gateway.demo.reasons import LANE_REASONS, VARIABLE_REASONS, label, lane_status
-from gateway.demo.summary import summary
-from gateway.demo.timeline import Cycle, Timeline, check_real_time, expected_inputs, run_virtual
-from gateway.demo.view import WIDE, LogFeed, Progress, Terminal, render
-from gateway.simulate import Simulation, parse_scenario
+from gateway.daemon.builder import build
+from gateway.files.config import default_config
+from gateway.tools.demo import paper
+from gateway.tools.demo.calibrate import Calibration, calibrate
+from gateway.tools.demo.reasons import LANE_REASONS, VARIABLE_REASONS, label, lane_status
+from gateway.tools.demo.summary import summary
+from gateway.tools.demo.timeline import (
+    Cycle,
+    Timeline,
+    check_real_time,
+    expected_inputs,
+    run_virtual,
+)
+from gateway.tools.demo.view import WIDE, LogFeed, Progress, Terminal, render
+from gateway.tools.simulate import Simulation, parse_scenario
 from gateway.voter import VoterOutput
 from gateway.voter.roles import FLAG, ROLES
 

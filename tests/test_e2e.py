@@ -1,4 +1,4 @@
-"""The E2E codec (gateway/e2e.py) against the autosar-e2e library as an independent client.
+"""The E2E codec (gateway/canbus/e2e.py) against the autosar-e2e library as an independent client.
 
 Three layers of evidence: the library's CRC routines give the published check
 values of the AUTOSAR CRC routines; a bit-wise model of the two profiles,
@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway.e2e import DATA_ID_MODES, REASONS, E2EChecker, E2EProfile, E2EProtector, Reason
+from gateway.canbus.e2e import DATA_ID_MODES, REASONS, E2EChecker, E2EProfile, E2EProtector, Reason
 
 # -- the independent model -------------------------------------------------------------
 

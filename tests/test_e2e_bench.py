@@ -19,9 +19,9 @@ import pytest
 import yaml
 from kit import ROOT, VirtualGateway
 
-from gateway.builder import load
+from gateway.daemon.builder import load
 from gateway.errors import ConfigError
-from gateway.simulate import Simulation, parse_scenario
+from gateway.tools.simulate import Simulation, parse_scenario
 
 BENCH_E2E = ROOT / "config" / "bench-e2e.yaml"
 E2E_DBC = ROOT / "dbc" / "quadvote_e2e.dbc"

@@ -16,11 +16,11 @@ import e2e
 import pytest
 from kit import BENCH_YAML, ROOT, bench_dict, write_config
 
-from gateway.codec import InputEncoder
-from gateway.config import load_config
-from gateway.dbc import check, load_config_dbc
+from gateway.canbus.codec import InputEncoder
+from gateway.canbus.dbc import check, load_config_dbc
+from gateway.core.pipeline import Pipeline
 from gateway.errors import ConfigError
-from gateway.pipeline import Pipeline
+from gateway.files.config import load_config
 
 E2E_DBC = ROOT / "tests" / "fixtures" / "e2e.dbc"
 GOOD = [3.4, 3.2, 3.0, 2.9]

@@ -16,10 +16,10 @@ import pytest
 from kit import VirtualGateway, bench_dict, write_config
 from test_e2e_pipeline import E2E_DBC, GOOD, Sensor, e2e_config, lane_frames
 
+from gateway.canbus.dbc import check, load_config_dbc
 from gateway.cli import main
-from gateway.config import load_config
-from gateway.dbc import check, load_config_dbc
 from gateway.errors import ConfigError
+from gateway.files.config import load_config
 
 
 def generated(tmp_path: Path, **edits: Any) -> tuple[Any, Path]:

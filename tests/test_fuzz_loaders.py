@@ -25,9 +25,9 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from kit import BENCH_YAML, ROOT, bench_dict
 
-from gateway.config import STATUS_ROLES, load_config
 from gateway.errors import ConfigError, ParamsError, QuadvoteError
-from gateway.paramfile import load_params
+from gateway.files.config import STATUS_ROLES, load_config
+from gateway.files.paramfile import load_params
 from gateway.voter.roles import ROLES
 
 CORPUS = ROOT / "tests" / "corpus" / "loaders"
@@ -248,7 +248,7 @@ def test_corpus_lists_every_file() -> None:
 
 def test_numbers_too_large_for_a_float() -> None:
     """Found by the fuzzer: an integer beyond float range was an OverflowError."""
-    from gateway.schema import Section
+    from gateway.files.schema import Section
 
     s = Section({"x": 10**400}, source="f.yaml")
     with pytest.raises(ConfigError, match=r"f\.yaml: x: must be finite \(got 1000"):

@@ -10,9 +10,9 @@ import can
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gateway.csvio import iter_rows, text_lines
 from gateway.errors import InputError
-from gateway.logs import read_logs
+from gateway.files.csvio import iter_rows, text_lines
+from gateway.files.logs import read_logs
 
 SUFFIXES = (".log", ".asc", ".blf", ".trc", ".csv", ".log.gz")
 

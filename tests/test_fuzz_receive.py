@@ -20,10 +20,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from kit import BENCH_YAML
 
-from gateway.codec import InputEncoder
-from gateway.config import load_config
-from gateway.dbc import load_config_dbc
-from gateway.pipeline import Pipeline
+from gateway.canbus.codec import InputEncoder
+from gateway.canbus.dbc import load_config_dbc
+from gateway.core.pipeline import Pipeline
+from gateway.files.config import load_config
 
 CONFIG = load_config(BENCH_YAML)
 DB = load_config_dbc(CONFIG)

@@ -19,14 +19,15 @@ import cantools
 import pytest
 from kit import BENCH_DBC, BENCH_YAML, VirtualGateway, bench_dict, demo_dict
 
-from gateway import builder
-from gateway.bus import GatewayBus
-from gateway.clock import Clock
-from gateway.config import STATUS_ROLES, BusConfig, load_config, parse_config
-from gateway.dbcgen import plan
+from gateway.canbus.bus import GatewayBus
+from gateway.canbus.clock import Clock
+from gateway.canbus.dbcgen import plan
+from gateway.daemon import builder
+from gateway.daemon.loop import Loop
+from gateway.daemon.record_writer import RecordWriter
 from gateway.errors import BusError, ConfigError, DbcError
-from gateway.record import Record
-from gateway.record_writer import RecordWriter
+from gateway.files.config import STATUS_ROLES, BusConfig, load_config, parse_config
+from gateway.files.record import Record
 
 HEARTBEAT = {r.name for r in STATUS_ROLES if r.generated}
 HEALTH = {r.name for r in STATUS_ROLES if not r.generated}
@@ -230,7 +231,7 @@ def test_outages_skipped_deadlines_record_drops_and_bus_off_move_on_the_health_f
         elif slot == 150:
             loop.request_stop()
 
-    loop = gw.loop(bus, clock=clock, record=writer, after_slot=after_slot)
+    loop = Loop.of(gw, bus, clock=clock, record=writer, after_slot=after_slot)
     try:
         stats = loop.run()
         counters = loop.counters()
@@ -266,7 +267,7 @@ def test_stale_frames_shed_from_a_real_queue_are_counted_on_the_health_frame() -
     ch = f"qv-health-{uuid.uuid4().hex[:8]}"
     bus = GatewayBus.open(BusConfig("virtual", ch), gw.pipeline.can_filters())
     tx = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
-    loop = gw.loop(bus)
+    loop = Loop.of(gw, bus)
     try:
         aoa1 = gw.db.get_message_by_name("AOA_1_Data")
         for _ in range(7):

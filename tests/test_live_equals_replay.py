@@ -2,9 +2,9 @@
 mode), inputs and outputs captured; ``quadvote replay`` of the captured inputs gives exactly
 the same voted frames, cycle for cycle.
 
-The live side is the gateway as ``quadvote run`` builds it (:func:`gateway.builder.load`,
-:class:`gateway.loop.Loop`, :class:`gateway.bus.GatewayBus` on python-can's ``virtual``
-interface), on virtual time so that the test is the same run on any machine under any
+The live side is the gateway as ``quadvote run`` builds it (:func:`gateway.daemon.builder.load`,
+:class:`gateway.daemon.loop.Loop`, :class:`gateway.canbus.bus.GatewayBus` on python-can's
+``virtual`` interface), on virtual time so that the test is the same run on any machine under any
 load: :class:`PlayingClock` is the loop's clock, and whenever the loop waits on the bus it
 plays the sensor frames due before the loop's deadline onto the bus at their own time
 (the loop takes them off the bus stamped with that time), then lets time run to the
@@ -18,13 +18,14 @@ import uuid
 import can
 from kit import DATA, ROOT
 
-from gateway.builder import load
-from gateway.bus import GatewayBus
+from gateway.canbus.bus import GatewayBus
+from gateway.canbus.clock import Clock
 from gateway.cli import main
-from gateway.clock import Clock
-from gateway.logs import read_logs
-from gateway.logs.write import LogWriter
-from gateway.simulate import Simulation, load_scenario
+from gateway.daemon.builder import load
+from gateway.daemon.loop import Loop
+from gateway.files.logs import read_logs
+from gateway.files.logs.write import LogWriter
+from gateway.tools.simulate import Simulation, load_scenario
 
 CONFIG = DATA / "demo.yaml"  # the embedded default: AOA with the paper's parameters
 SCENARIO = ROOT / "config" / "scenarios" / "paper.yaml"
@@ -80,7 +81,7 @@ def test_live_equals_replay(tmp_path):
         if clock.next >= len(frames):
             loop.request_stop()
 
-    loop = gw.loop(bus, clock=clock, after_slot=after_slot)
+    loop = Loop.of(gw, bus, clock=clock, after_slot=after_slot)
     try:
         stats = loop.run()
     finally:

@@ -17,8 +17,8 @@ import pytest
 from kit import ROOT
 
 from gateway.errors import InputError
-from gateway.logs import LogSource, log_format, read_logs
-from gateway.logs.blf import AuditedBLFReader
+from gateway.files.logs import LogSource, log_format, read_logs
+from gateway.files.logs.blf import AuditedBLFReader
 
 LOGS = ROOT / "tests" / "fixtures" / "logs"
 

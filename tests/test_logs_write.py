@@ -12,8 +12,8 @@ import pytest
 from kit import BENCH_DBC
 
 from gateway.errors import InputError
-from gateway.logs import read_logs
-from gateway.logs.write import LogWriter, atomic_output, write_text
+from gateway.files.logs import read_logs
+from gateway.files.logs.write import LogWriter, atomic_output, write_text
 
 
 def test_atomic_output_keeps_the_old_file_on_error(tmp_path):
@@ -118,7 +118,7 @@ def test_new_log_file_mode_follows_the_umask(tmp_path):
 
 
 def test_the_fast_blf_path_writes_python_cans_bytes(tmp_path):
-    from gateway.logs.write import _FAST_BLF, _BLFWriter
+    from gateway.files.logs.write import _FAST_BLF, _BLFWriter
 
     assert _FAST_BLF
     mixed = [m for m, _ in frames()] + [

@@ -37,12 +37,12 @@ from kit import (
     write_config,
 )
 
+from gateway.canbus.codec import decode
 from gateway.cli.run import queued_logging
-from gateway.codec import decode
+from gateway.daemon.record_writer import RecordWriter
+from gateway.daemon.sdnotify import SdNotify
 from gateway.errors import BusError
-from gateway.record import Record, read_events
-from gateway.record_writer import RecordWriter
-from gateway.sdnotify import SdNotify
+from gateway.files.record import Record, read_events
 
 pytestmark = pytest.mark.realtime
 
@@ -368,7 +368,7 @@ def test_a_rate_the_machine_cannot_hold_is_warned_about_after_a_second(
 ) -> None:
     """10 kHz: a step alone takes about 0.1 ms here, so most deadlines are skipped."""
     rig = make_rig("timer", config_at_rate(10_000.0, timeout_cycles=300))
-    with caplog.at_level(logging.WARNING, logger="gateway.loop"):
+    with caplog.at_level(logging.WARNING, logger="gateway.daemon.loop"):
         rig.loop.run(1.5)
     rig.bus.shutdown()
     warned = [r.getMessage() for r in caplog.records if "more than this machine holds" in r.message]

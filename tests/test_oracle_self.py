@@ -13,7 +13,7 @@ from typing import Any
 
 from oracle import OracleVoter, median
 
-from gateway.paramfile import params_from_mapping
+from gateway.files.paramfile import params_from_mapping
 
 OK4 = [True] * 4
 PAPER4 = [3.4, 3.2, 3.0, 2.9]

@@ -1,7 +1,7 @@
 """The paper's section 4 acceptance test, rebuilt from its text.
 
 Parameters as the paper gives them (config/params/paper.yaml), inputs from
-gateway.scenario.paper_section4(); every event the paper reports is checked:
+gateway.core.scenario.paper_section4(); every event the paper reports is checked:
 times within 0.3 s of the paper's, values exact where the paper gives them.
 """
 
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from kit import ROOT
 
-from gateway.paramfile import load_params
-from gateway.scenario import paper_section4
+from gateway.core.scenario import paper_section4
+from gateway.files.paramfile import load_params
 from gateway.voter import VoterBank, VoterOutput
 
 TOL = 0.3  # seconds

@@ -11,7 +11,7 @@ from kit.paths import ROOT
 from kit.voter import constant, drive, mapping, params
 
 from gateway.errors import ParamsError, QuadvoteError
-from gateway.paramfile import load_params, params_from_mapping
+from gateway.files.paramfile import load_params, params_from_mapping
 
 
 @pytest.mark.req("R-2.2-1", "R-D-9", "R-D-1")

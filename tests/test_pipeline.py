@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from kit import BENCH_YAML, valid_at
 
-from gateway.codec import InputEncoder
-from gateway.config import load_config
-from gateway.dbc import load_config_dbc
-from gateway.pipeline import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, FaultEvent, Pipeline
+from gateway.canbus.codec import InputEncoder
+from gateway.canbus.dbc import load_config_dbc
+from gateway.core.pipeline import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, FaultEvent, Pipeline
+from gateway.files.config import load_config
 from gateway.voter import VoterBank
 
 _channels = itertools.count()

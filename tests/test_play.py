@@ -16,11 +16,11 @@ import can
 import pytest
 from kit import BENCH_YAML
 
-from gateway.bus import GatewayBus
+from gateway.canbus.bus import GatewayBus
 from gateway.cli import main
-from gateway.config import BusConfig
-from gateway.logs import read_logs
-from gateway.play import Pacer, Player, loop_gap, timeline
+from gateway.files.config import BusConfig
+from gateway.files.logs import read_logs
+from gateway.tools.play import Pacer, Player, loop_gap, timeline
 
 
 class VirtualClock:

@@ -16,12 +16,12 @@ from typing import Any
 import pytest
 from kit import ROOT, bench_dict, write_config
 
-import gateway.record as record_module
+import gateway.files.record as record_module
 from gateway.cli import main
-from gateway.config import load_config
+from gateway.core.pipeline import FaultEvent
 from gateway.errors import RecordError
-from gateway.pipeline import FaultEvent
-from gateway.record import (
+from gateway.files.config import load_config
+from gateway.files.record import (
     APPLICATION_ID,
     SCHEMA_VERSION,
     Record,
@@ -95,8 +95,8 @@ def test_record_survives_a_crash(tmp_path: Path) -> None:
     db = tmp_path / "crash.db"
     code = (
         "import os, sys\n"
-        "from gateway.record import Record\n"
-        "from gateway.pipeline import FaultEvent\n"
+        "from gateway.files.record import Record\n"
+        "from gateway.core.pipeline import FaultEvent\n"
         f"r = Record({str(db)!r}, instance='bench')\n"
         "r.log('start', 'crash test')\n"
         "r.append([FaultEvent(1.0, 'AOA', 3, 'range', 'declared')])\n"

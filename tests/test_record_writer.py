@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 from kit import make_rig, wait_for
 
+from gateway.core.pipeline import FaultEvent
+from gateway.daemon.record_writer import RecordWriter
 from gateway.errors import RecordError
-from gateway.pipeline import FaultEvent
-from gateway.record import Record, read_events
-from gateway.record_writer import RecordWriter
+from gateway.files.record import Record, read_events
 
 
 def quick_lock(path: Path):  # type: ignore[no-untyped-def]

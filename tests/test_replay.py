@@ -11,8 +11,8 @@ import pytest
 from kit import BENCH_YAML, ROOT
 
 from gateway.cli import main
-from gateway.csvio import OUTPUT_COLUMNS
-from gateway.logs import read_logs
+from gateway.files.csvio import OUTPUT_COLUMNS
+from gateway.files.logs import read_logs
 
 SCENARIOS = ROOT / "config" / "scenarios"
 TOL = 0.3  # seconds, as tests/test_paper_section4.py
@@ -199,9 +199,9 @@ def test_plot_draws_the_four_figures(paper_log, tmp_path):
 
 
 def test_plot_without_matplotlib_is_a_note(paper_log, tmp_path, capsys, monkeypatch):
-    import gateway.plot
+    import gateway.tools.plot
 
-    monkeypatch.setattr(gateway.plot, "available", lambda: False)
+    monkeypatch.setattr(gateway.tools.plot, "available", lambda: False)
     outdir = tmp_path / "o"
     assert run_replay(paper_log, outdir, "--plot", "--stop", "1") == 0
     err = capsys.readouterr().err

@@ -21,7 +21,7 @@ import pytest
 from kit.voter import Trace, constant, drive, mapping, params
 
 from gateway.errors import ParamsError
-from gateway.paramfile import params_from_mapping
+from gateway.files.paramfile import params_from_mapping
 from gateway.voter import VoterBank, VoterOutput
 from gateway.voter.oscillation import BandPass, count_half_cycles
 from gateway.voter.window import SlidingCount

@@ -1,4 +1,7 @@
-"""The Reset policy: the config's refusals and keys, and the gate's decisions (gateway/reset.py)."""
+"""The Reset policy: the config's refusals and keys, and the gate's decisions.
+
+(gateway/core/reset.py)
+"""
 
 from __future__ import annotations
 
@@ -9,11 +12,11 @@ from typing import Any
 import pytest
 from kit import bench_dict, write_config
 
+from gateway.canbus.dbc import check, load_config_dbc
 from gateway.cli import main
-from gateway.config import load_config
-from gateway.dbc import check, load_config_dbc
+from gateway.core.reset import Condition, ResetGate, ResetPolicy
 from gateway.errors import ConfigError
-from gateway.reset import Condition, ResetGate, ResetPolicy
+from gateway.files.config import load_config
 
 # ------------------------------------------------------------------------------ config
 
@@ -203,8 +206,8 @@ AOA_RANGE_OK = [3.0, 3.1, 30.0, 2.9]  # signal 3 reads 30 deg against 3
 
 
 def _pipeline(tmp_path: Path, **top: Any) -> tuple[Any, Any, Any]:
-    from gateway.codec import InputEncoder
-    from gateway.pipeline import Pipeline
+    from gateway.canbus.codec import InputEncoder
+    from gateway.core.pipeline import Pipeline
 
     data = bench_dict()
     data.update(top)
@@ -287,7 +290,7 @@ def test_an_inhibit_condition_from_another_signal(tmp_path: Path) -> None:
 
 
 def test_reset_rows_in_the_record_carry_source_and_reason(tmp_path: Path) -> None:
-    from gateway.record import Record, read_events
+    from gateway.files.record import Record, read_events
 
     p, enc, db = _pipeline(tmp_path)
     events = _run(p, enc, db, lambda k: {"QV_Reset_AOA": int(k in (2, 4))}, 6)

@@ -21,10 +21,10 @@ import pytest
 from kit import VirtualGateway, bench_dict, write_config
 
 from gateway.cli import main
-from gateway.config import load_config
+from gateway.core.reset import LocalAnswer, LocalRequest, Peer, ResetInbox
+from gateway.daemon.reset_socket import ResetServer, ask, socket_path
 from gateway.errors import ConfigError, LocalResetError
-from gateway.reset import LocalAnswer, LocalRequest, Peer, ResetInbox
-from gateway.reset_socket import ResetServer, ask, socket_path
+from gateway.files.config import load_config
 
 ALICE = Peer(pid=4242, uid=1000, gid=1000, user="alice")
 GOOD = [[3.0, 3.1, 3.05, 2.95], [1.0, 1.1, 1.2, 1.3], [150.0, 151.0, 150.5, 150.2]]
@@ -191,7 +191,7 @@ def test_e2e_does_not_refuse_the_local_source(tmp_path: Path) -> None:
     source never crossed the bus, and its socket says who sent it (docs/config.md)."""
     from test_e2e_pipeline import e2e_config
 
-    from gateway.builder import build
+    from gateway.daemon.builder import build
 
     cfg = e2e_config(tmp_path)
     gw = VirtualGateway(cfg)
@@ -226,7 +226,7 @@ def test_a_withdrawn_request_is_never_decided(tmp_path: Path) -> None:
 
 
 def test_the_inbox_goes_on_across_a_reload(tmp_path: Path) -> None:
-    from gateway.builder import build
+    from gateway.daemon.builder import build
 
     gw = Bench(tmp_path)
     gw.cycles(2)

@@ -7,10 +7,10 @@ import dataclasses
 
 from kit.paths import ROOT
 
-from gateway import codec
-from gateway.config import load_config
-from gateway.csvio import OUTPUT_COLUMNS
-from gateway.pipeline import LANE_EVENTS, VARIABLE_EVENTS
+from gateway.canbus import codec
+from gateway.core.pipeline import LANE_EVENTS, VARIABLE_EVENTS
+from gateway.files.config import load_config
+from gateway.files.csvio import OUTPUT_COLUMNS
 from gateway.voter import VoterOutput
 from gateway.voter.roles import (
     EVENT_ROLES,

@@ -1,4 +1,4 @@
-"""gateway.rt: each setting is applied or refused with one warning, never an error."""
+"""gateway.daemon.rt: each setting is applied or refused with one warning, never an error."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import os
 import subprocess
 import sys
 
-from gateway import rt
+from gateway.daemon import rt
 
 
 def test_affinity_to_current_cpus_applies() -> None:

@@ -1,4 +1,4 @@
-"""gateway.sdnotify over a real AF_UNIX datagram socket (no mocks)."""
+"""gateway.daemon.sdnotify over a real AF_UNIX datagram socket (no mocks)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from gateway.sdnotify import SdNotify
+from gateway.daemon.sdnotify import SdNotify
 
 
 @pytest.fixture

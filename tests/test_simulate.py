@@ -10,13 +10,13 @@ import pytest
 import yaml
 from kit import BENCH_YAML, ROOT
 
-from gateway.builder import load
+from gateway.canbus.codec import decode
 from gateway.cli import main
-from gateway.codec import decode
+from gateway.core.scenario import paper_section4
+from gateway.daemon.builder import load
 from gateway.errors import ConfigError, InputError
-from gateway.logs import read_logs
-from gateway.scenario import paper_section4
-from gateway.simulate import Simulation, load_scenario, parse_scenario, truth_paths
+from gateway.files.logs import read_logs
+from gateway.tools.simulate import Simulation, load_scenario, parse_scenario, truth_paths
 
 SCENARIOS = ROOT / "config" / "scenarios"
 
@@ -83,7 +83,7 @@ def test_paper_frames_carry_the_scenario_through_the_dbc(bench):
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.stem)
 def test_every_shipped_scenario_simulates(path, bench):
-    from gateway.simulate.spec import E2E_FAULTS
+    from gateway.tools.simulate.spec import E2E_FAULTS
 
     spec = load_scenario(path)
     kinds = {f.kind for v in spec.variables for s in v.sensors for f in s.faults}
@@ -97,7 +97,7 @@ def test_every_shipped_scenario_simulates(path, bench):
 
 
 def test_one_scenario_per_fault_kind_is_shipped():
-    from gateway.simulate.spec import SENSOR_FAULTS, VARIABLE_FAULTS
+    from gateway.tools.simulate.spec import SENSOR_FAULTS, VARIABLE_FAULTS
 
     kinds = set()
     for path in SCENARIOS.glob("*.yaml"):

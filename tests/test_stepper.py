@@ -17,11 +17,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from kit import STEADY, VirtualGateway, config_at_rate, demo_config, write_config
 
-from gateway import builder
-from gateway.codec import InputEncoder, decode
+from gateway.canbus.codec import InputEncoder, decode
+from gateway.core.scenario import paper_section4
+from gateway.core.stepper import LoopSettings, carry_state
+from gateway.daemon import builder
 from gateway.errors import ConfigError
-from gateway.scenario import paper_section4
-from gateway.stepper import LoopSettings, carry_state
 from gateway.voter import VoterBank
 
 PERIOD = 0.01  # the demo config's 100 Hz

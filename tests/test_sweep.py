@@ -12,15 +12,15 @@ import pytest
 from kit import BENCH_YAML
 from kit.sims import BIAS_DROPOUT, simulate, write_grid
 
-from gateway.builder import load
 from gateway.cli import main
-from gateway.logs import read_logs
-from gateway.stepper import Stepper
-from gateway.sweep import engine, parse_grid
-from gateway.sweep.capture import Inputs, capture
-from gateway.sweep.engine import SweepSpec, Unit, run_unit
-from gateway.sweep.grid import apply
-from gateway.sweep.score import (
+from gateway.core.stepper import Stepper
+from gateway.daemon.builder import load
+from gateway.files.logs import read_logs
+from gateway.tools.sweep import engine, parse_grid
+from gateway.tools.sweep.capture import Inputs, capture
+from gateway.tools.sweep.engine import SweepSpec, Unit, run_unit
+from gateway.tools.sweep.grid import apply
+from gateway.tools.sweep.score import (
     DECLARED,
     DETECTED_BY,
     INDICATIONS,
@@ -29,7 +29,7 @@ from gateway.sweep.score import (
     chunk_for,
     step_lanes,
 )
-from gateway.sweep.truth import Fault, Truth, find_truth, load_truth
+from gateway.tools.sweep.truth import Fault, Truth, find_truth, load_truth
 from gateway.voter import VoterBank
 
 SPLIT = """
@@ -125,7 +125,7 @@ def test_the_captured_inputs_are_the_daemons_and_a_lane_votes_as_the_daemon(gw, 
 def test_a_lane_with_the_configs_parameters_votes_what_replay_writes(gw, logs, tmp_path):
     """The same log through ``quadvote replay`` (its own grid origin and stepping): its
     AOA CSV is what the sweep's lane with the config's parameters votes, cycle for cycle."""
-    from gateway.replay import replay
+    from gateway.tools.replay import replay
 
     log = logs["split"]
     replay(load(BENCH_YAML), read_logs([log]), tmp_path, log_names=[log], progress=False)
@@ -443,7 +443,7 @@ def test_a_grid_bigger_than_memory_is_split_into_blocks(tmp_path, logs, monkeypa
     assert main(["sweep", *args, "-o", str(tmp_path / "one")]) == 0
     per_lane = engine.bytes_per_lane(210)
     monkeypatch.setattr(engine, "available_memory", lambda: 3 * per_lane * 4)
-    import gateway.sweep.run as run_module
+    import gateway.tools.sweep.run as run_module
 
     monkeypatch.setattr(run_module, "available_memory", lambda: 3 * per_lane * 4)
     assert main(["sweep", *args, "-o", str(tmp_path / "split")]) == 0
@@ -527,7 +527,7 @@ def test_plot_draws_the_two_keys_that_explain_most(tmp_path, logs):
 
 
 def test_explained_share_is_the_correlation_ratio():
-    from gateway.sweep.report import explained
+    from gateway.tools.sweep.report import explained
 
     values = np.array([[a, b] for a in (1, 2, 3) for b in (10, 20)], dtype=float)
     score = values[:, 0] * 2.0  # only the first key matters

@@ -14,7 +14,7 @@ from kit import BENCH_YAML
 from kit.sims import BIAS_DROPOUT, simulate, write_grid
 
 from gateway.cli import main
-from gateway.sweep import sweep
+from gateway.tools.sweep import sweep
 
 distributed = pytest.importorskip("distributed")
 

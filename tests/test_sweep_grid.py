@@ -9,10 +9,10 @@ import yaml
 from kit import ROOT
 
 from gateway.errors import ParamsError
-from gateway.paramfile import load_params
-from gateway.simulate.spec import SENSOR_FAULTS, VARIABLE_FAULTS
-from gateway.sweep.grid import PARAM_KEYS, load_grid, parse_grid
-from gateway.sweep.score import DETECTED_BY, INDICATIONS
+from gateway.files.paramfile import load_params
+from gateway.tools.simulate.spec import SENSOR_FAULTS, VARIABLE_FAULTS
+from gateway.tools.sweep.grid import PARAM_KEYS, load_grid, parse_grid
+from gateway.tools.sweep.score import DETECTED_BY, INDICATIONS
 
 BASE = load_params(ROOT / "config" / "params" / "aoa.yaml")
 
@@ -175,7 +175,7 @@ def test_every_simulated_fault_kind_has_its_detecting_indications():
 
 
 def test_the_shipped_grids_are_valid_against_the_bench_config():
-    from gateway.builder import load
+    from gateway.daemon.builder import load
 
     gw = load(ROOT / "config" / "bench.yaml")
     for path in sorted((ROOT / "config" / "sweeps").glob("*.yaml")):

@@ -3,7 +3,7 @@
 #
 #   quadvote simulate config/scenarios/paper.yaml -c config/bench.yaml -o paper.blf
 #
-# The same inputs as gateway.scenario.paper_section4, cycle for cycle and bit for bit:
+# The same inputs as gateway.core.scenario.paper_section4, cycle for cycle and bit for bit:
 # initial values 3.4, 3.2, 3.0, 2.9; at 4.5 s a 0.1 s peak of 3.0 on signal 2; from 5 s
 # a drift of signal 2 reaching 8.0 at 9 s, where it recovers to 3.2; from 12.5 s an
 # oscillation of signal 3, amplitude 2.5 at 1 rad/s (below the 4..49 rad/s band); at

@@ -54,7 +54,7 @@ def _looks_like_params(data: Any) -> list[str]:
 
 
 def _check_params(path: str) -> int:
-    from gateway.paramfile import load_params
+    from gateway.files.paramfile import load_params
 
     p = load_params(path)
     print(
@@ -67,9 +67,9 @@ def _check_params(path: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gateway.config import load_config
-    from gateway.dbc import check, describe_lanes, format_id, load_config_dbc
-    from gateway.yamlfile import read_yaml
+    from gateway.canbus.dbc import check, describe_lanes, format_id, load_config_dbc
+    from gateway.files.config import load_config
+    from gateway.files.yamlfile import read_yaml
 
     if args.params:
         return _check_params(args.config)

@@ -1,7 +1,7 @@
 """``quadvote dbc -c CONFIG -o OUT.dbc``: write quadvote's own frames into a DBC of their own.
 
 For a config whose output, status and Reset messages are not in any of its DBC
-files yet: their definitions go to OUT.dbc (see :mod:`gateway.dbcgen` for the ids,
+files yet: their definitions go to OUT.dbc (see :mod:`gateway.canbus.dbcgen` for the ids,
 the layout and the scaling), which is then checked with the config exactly as
 check-config would. Add OUT.dbc to the config's ``dbc`` list and nothing is
 written by hand. OUT.dbc may be one of the config's files already: it is then
@@ -45,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _written_by_us(path: Path) -> bool:
-    from gateway.dbcgen import MARK
+    from gateway.canbus.dbcgen import MARK
 
     try:
         head = path.read_text(encoding="utf-8", errors="replace")[:4000]
@@ -55,10 +55,10 @@ def _written_by_us(path: Path) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gateway import dbcgen
-    from gateway.config import load_config
-    from gateway.dbc import check, load_dbcs
-    from gateway.logs.write import check_target, write_text
+    from gateway.canbus import dbcgen
+    from gateway.canbus.dbc import check, load_dbcs
+    from gateway.files.config import load_config
+    from gateway.files.logs.write import check_target, write_text
 
     config = load_config(args.config)
     out = check_target(args.output)

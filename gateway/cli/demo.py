@@ -2,18 +2,18 @@
 
 One process, python-can's ``virtual`` bus, the embedded config and DBC:
 
-* the sensors are the simulator (:class:`gateway.simulate.Simulation` on the
+* the sensors are the simulator (:class:`gateway.tools.simulate.Simulation` on the
   embedded copy of ``config/scenarios/paper.yaml``), put on the bus by the
-  player of ``quadvote play`` (:class:`gateway.play.Player`), each frame at its
+  player of ``quadvote play`` (:class:`gateway.tools.play.Player`), each frame at its
   scheduled time on the demo's clock, phase-locked to the loop's slots;
 * the gateway loop exactly as ``quadvote run`` runs it, on a clock that runs
   ``--speed`` times faster than real time (scenario seconds: every persistence,
   healing time and input timeout is the paper's);
 * a listener that hears the output frames on the bus and checks them against
   what the gateway sent;
-* the live view on stderr (:mod:`gateway.demo.view`): the four inputs, the vote,
+* the live view on stderr (:mod:`gateway.tools.demo.view`): the four inputs, the vote,
   and why each lane is out of it;
-* the summary on stdout (:mod:`gateway.demo.summary`), told as section 4 tells it.
+* the summary on stdout (:mod:`gateway.tools.demo.summary`), told as section 4 tells it.
 
 Real time is checked, not assumed. A short calibration first measures what a
 cycle costs here and warns when ``--speed`` asks for more than the machine holds;
@@ -97,7 +97,7 @@ def _width(stream: TextIO, default: int = 100) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from gateway.cli.run import queued_logging
-    from gateway.demo.view import Terminal
+    from gateway.tools.demo.view import Terminal
 
     err: TextIO = sys.stderr
     tty = err.isatty() and not os.environ.get("JOURNAL_STREAM")
@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _header(gw: Any, sim: Any, args: argparse.Namespace) -> str:
-    from gateway.demo.summary import PAPER
+    from gateway.tools.demo.summary import PAPER
 
     names = ", ".join(v.name for v in sim.variables)
     clock = "on a virtual clock" if args.virtual else f"at {args.speed:g}x real time"
@@ -124,12 +124,12 @@ def _header(gw: Any, sim: Any, args: argparse.Namespace) -> str:
 
 
 def _run(args: argparse.Namespace, terminal: Any) -> int:
-    from gateway.builder import build
-    from gateway.config import default_config
-    from gateway.demo.paper import paper_scenario
-    from gateway.demo.summary import summary
-    from gateway.demo.timeline import run_virtual
-    from gateway.simulate import Simulation
+    from gateway.daemon.builder import build
+    from gateway.files.config import default_config
+    from gateway.tools.demo.paper import paper_scenario
+    from gateway.tools.demo.summary import summary
+    from gateway.tools.demo.timeline import run_virtual
+    from gateway.tools.simulate import Simulation
 
     config = default_config()
     # a channel of its own, so that two demos in one process (the tests) never meet
@@ -178,7 +178,7 @@ class _Live:
     def __init__(
         self, gw: Any, sim: Any, frames: list[Any], args: argparse.Namespace, terminal: Any
     ) -> None:
-        from gateway.demo.timeline import Timeline
+        from gateway.tools.demo.timeline import Timeline
 
         self.gw, self.sim, self.frames, self.args, self.terminal = gw, sim, frames, args, terminal
         self.origin, self.slots = sim.spec.start_s, sim.n_cycles
@@ -193,12 +193,13 @@ class _Live:
     def run(self) -> int:
         import can
 
-        from gateway.bus import GatewayBus
-        from gateway.clock import Clock
-        from gateway.demo.calibrate import CYCLES, calibrate
-        from gateway.demo.timeline import check_real_time, expected_inputs
-        from gateway.demo.view import LogFeed, Progress, render
-        from gateway.play import Pacer, Player
+        from gateway.canbus.bus import GatewayBus
+        from gateway.canbus.clock import Clock
+        from gateway.daemon.loop import Loop
+        from gateway.tools.demo.calibrate import CYCLES, calibrate
+        from gateway.tools.demo.timeline import check_real_time, expected_inputs
+        from gateway.tools.demo.view import LogFeed, Progress, render
+        from gateway.tools.play import Pacer, Player
 
         gw, args, terminal, slots = self.gw, self.args, self.terminal, self.slots
         period = gw.settings.period_s
@@ -224,7 +225,7 @@ class _Live:
                 timeline.record(step, loop.pipeline)
                 self.sent.extend(bytes(f.data) for f in step.result.frames)
 
-        self.loop = loop = gw.loop(bus, clock=clock, after_slot=after_slot)
+        self.loop = loop = Loop.of(gw, bus, clock=clock, after_slot=after_slot)
         sensor_bus = GatewayBus(
             lambda: can.Bus(interface="virtual", channel=channel, receive_own_messages=False),
             name=f"virtual:{channel} (sensors)",

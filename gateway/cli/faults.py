@@ -1,7 +1,7 @@
 """``quadvote faults``: list the maintenance record as an aligned table on stdout.
 
 ``-c CONFIG`` finds the record where the gateway on that config writes it
-(:func:`gateway.record.record_path`, the same function the daemon uses, so a
+(:func:`gateway.files.record.record_path`, the same function the daemon uses, so a
 config under ``/etc/quadvote`` leads to the unit's ``/var/lib/quadvote``).
 Times are UTC wall times in ISO 8601; ``--monotonic`` adds the gateway's
 monotonic cycle time, which lines events up within one run.
@@ -43,10 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gateway.errors import ConfigError
-    from gateway.record import format_table, parse_since, read_events, record_path
+    from gateway.files.record import format_table, parse_since, read_events, record_path
 
     if args.config is not None:
-        from gateway.config import load_config
+        from gateway.files.config import load_config
 
         config = load_config(args.config)
         path = record_path(config)

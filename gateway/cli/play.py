@@ -48,11 +48,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gateway.bus import GatewayBus
+    from gateway.canbus.bus import GatewayBus
     from gateway.cli.run import setup_logging
-    from gateway.config import BusConfig
-    from gateway.logs import read_logs
-    from gateway.play import Pacer, Player, timeline
+    from gateway.files.config import BusConfig
+    from gateway.files.logs import read_logs
+    from gateway.tools.play import Pacer, Player, timeline
 
     listener = setup_logging(getattr(args, "debug", False))
     try:

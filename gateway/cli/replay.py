@@ -41,16 +41,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from gateway.builder import load
-    from gateway.logs import read_logs
-    from gateway.replay import output_stem, replay
+    from gateway.daemon.builder import load
+    from gateway.files.logs import read_logs
+    from gateway.tools.replay import output_stem, replay
 
     gateway = load(args.config, mode=args.mode)
     logs = read_logs(args.logs, channel=args.channel, start=args.start, stop=args.stop)
     trace = None
     plotting = False
     if args.plot:
-        from gateway import plot
+        from gateway.tools import plot
 
         plotting = plot.available()
         if plotting:
@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if args.record:
         import time
 
-        from gateway.record import Record, instance_name
+        from gateway.files.record import Record, instance_name
 
         # the clock of the log's times: a dated log's events get the log's time as wall time
         record = Record(args.record, instance_name(gateway.config), clock=time.time)
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         if record is not None:
             record.close()
     if plotting and trace is not None:
-        from gateway.plot import plot_variable
+        from gateway.tools.plot import plot_variable
 
         stem = Path(args.output) / output_stem(args.logs)
         for v, name in enumerate(trace.names):

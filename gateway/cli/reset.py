@@ -44,11 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from gateway.daemon.reset_socket import ask, socket_path
     from gateway.errors import LocalResetError
-    from gateway.reset_socket import ask, socket_path
 
     if args.config is not None:
-        from gateway.config import load_config
+        from gateway.files.config import load_config
 
         config = load_config(args.config)
         path = socket_path(config)

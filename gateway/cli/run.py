@@ -99,9 +99,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from gateway import builder, rt
-    from gateway.reset import ResetInbox
-    from gateway.sdnotify import SdNotify
+    from gateway.core.reset import ResetInbox
+    from gateway.daemon import builder, rt
+    from gateway.daemon.loop import Loop
+    from gateway.daemon.sdnotify import SdNotify
 
     log = logging.getLogger("quadvote")
     overrides = {"interface": args.interface, "channel": args.channel, "mode": args.mode}
@@ -133,7 +134,8 @@ def _run(args: argparse.Namespace) -> int:
             record.close()
         raise
     notifier = SdNotify()
-    loop = gw.loop(
+    loop = Loop.of(
+        gw,
         bus,
         record=record,
         notifier=notifier,

@@ -31,10 +31,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from gateway.builder import load
+    from gateway.daemon.builder import load
     from gateway.errors import InputError
-    from gateway.logs.write import WRITE_FORMATS
-    from gateway.simulate import Simulation, load_scenario, truth_paths, write_simulation
+    from gateway.files.logs.write import WRITE_FORMATS
+    from gateway.tools.simulate import Simulation, load_scenario, truth_paths, write_simulation
 
     fmt = args.format
     if fmt is None:

@@ -25,7 +25,7 @@ _count = whole(0)
 
 
 def _weight(text: str) -> tuple[str, float]:
-    from gateway.sweep.report import WEIGHTS
+    from gateway.tools.sweep.report import WEIGHTS
 
     name, sep, value = text.partition("=")
     if not sep:
@@ -42,9 +42,9 @@ def _weight(text: str) -> tuple[str, float]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from gateway.sweep.engine import BLOCK
-    from gateway.sweep.report import WEIGHTS
-    from gateway.sweep.score import DISTURBANCES, WINDOW_S
+    from gateway.tools.sweep.engine import BLOCK
+    from gateway.tools.sweep.report import WEIGHTS
+    from gateway.tools.sweep.score import DISTURBANCES, WINDOW_S
 
     parser.add_argument("logs", nargs="+", metavar="LOG", help="log file(s), each swept alone")
     parser.add_argument("-c", "--config", required=True, metavar="CONFIG", help="gateway YAML")
@@ -100,9 +100,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gateway.errors import ConfigError
-    from gateway.simulate.spec import SENSOR_FAULTS, VARIABLE_FAULTS
-    from gateway.sweep.run import sweep
-    from gateway.sweep.score import Scoring
+    from gateway.tools.simulate.spec import SENSOR_FAULTS, VARIABLE_FAULTS
+    from gateway.tools.sweep.run import sweep
+    from gateway.tools.sweep.score import Scoring
 
     kinds = {*SENSOR_FAULTS, *VARIABLE_FAULTS}
     disturbances: tuple[str, ...] = ()
@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
                 )
     plot = args.plot
     if plot:
-        from gateway.sweep.plot import EXTRA, available
+        from gateway.tools.sweep.plot import EXTRA, available
 
         if not available():
             print(f"note: --plot needs matplotlib ({EXTRA}); everything else is written",
@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     if ok == 0:
         print(f"error: every log failed ({len(result.failed)}); nothing to rank", file=sys.stderr)
         return 1
-    from gateway.sweep.report import table_lines
+    from gateway.tools.sweep.report import table_lines
 
     rate = result.lane_cycles / result.seconds if result.seconds > 0 else 0.0
     print(

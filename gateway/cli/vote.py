@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 @contextlib.contextmanager
 def _input_lines(name: str) -> Iterator[Any]:
-    from gateway.csvio import text_lines
+    from gateway.files.csvio import text_lines
 
     if name == "-":
         yield text_lines(sys.stdin.buffer, "<stdin>")
@@ -49,7 +49,7 @@ def _input_lines(name: str) -> Iterator[Any]:
 
 @contextlib.contextmanager
 def _output(name: str) -> Iterator[IO[str]]:
-    from gateway.logs.write import atomic_output
+    from gateway.files.logs.write import atomic_output
 
     if name == "-":
         yield sys.stdout
@@ -62,8 +62,8 @@ def _output(name: str) -> Iterator[IO[str]]:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from gateway.csvio import OUTPUT_HEADER, RowCheck, format_row, iter_rows
-    from gateway.paramfile import load_params
+    from gateway.files.csvio import OUTPUT_HEADER, RowCheck, format_row, iter_rows
+    from gateway.files.paramfile import load_params
     from gateway.voter import VoterBank
 
     params = load_params(args.params)

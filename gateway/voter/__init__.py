@@ -11,7 +11,7 @@ order of docs/voter.md.
 
 Pure numpy: this package imports nothing but itself and numpy (no CAN, no YAML,
 no clock, not even the rest of ``gateway``). The parameter file is read at the
-edge, by :func:`gateway.paramfile.load_params`.
+edge, by :func:`gateway.files.paramfile.load_params`.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ miscompare filter gain, the band-pass coefficients) are computed here with
 Python floats, once per parameter set.
 
 No file and no schema here, so that the voter stays pure numpy: the parameter
-file is read and validated at the edge, by :mod:`gateway.paramfile`.
+file is read and validated at the edge, by :mod:`gateway.files.paramfile`.
 """
 
 from __future__ import annotations
@@ -122,7 +122,7 @@ class Params:
         object.__setattr__(self, "derived", _derive(self))
 
     def to_mapping(self) -> dict[str, Any]:
-        """The parameter file's mapping (round-trips through ``gateway.paramfile``)."""
+        """The parameter file's mapping (round-trips through ``gateway.files.paramfile``)."""
         out: dict[str, Any] = {"rate_hz": self.rate_hz}
         for name in (
             "flagged",

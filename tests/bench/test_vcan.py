@@ -27,8 +27,8 @@ import numpy as np
 import pytest
 import vcankit as vk
 
-from gateway.record import read_events
-from gateway.scenario import paper_section4
+from gateway.core.scenario import paper_section4
+from gateway.files.record import read_events
 from gateway.voter import VoterBank
 
 pytestmark = pytest.mark.vcan

@@ -91,8 +91,8 @@ def config_vm(tmp: Path, name: str = "gw.yaml", **edits: Any) -> Path:
 
 def load_vm(path: Path | None = None) -> tuple[Any, Any]:
     """(GatewayConfig, cantools Database) of the 5 Hz config."""
-    from gateway.config import load_config
-    from gateway.dbc import load_checked
+    from gateway.canbus.dbc import load_checked
+    from gateway.files.config import load_config
 
     config = load_config(path or CONFIG_VM)
     db, _ = load_checked(config)
@@ -133,7 +133,7 @@ def write_log(
     loop (``canplayer -l i``) keeps its period across the seam. Returns the
     number of cycles written.
     """
-    from gateway.codec import InputEncoder
+    from gateway.canbus.codec import InputEncoder
 
     enc = InputEncoder(config, db)
     lines = [f"(0.000000) {IFACE} {mark:03X}#01"]
@@ -407,7 +407,7 @@ def replay(
 ) -> tuple[list[list[bytes]], list[list[bytes]]]:
     """The daemon's output frames per step, live (captured) and offline.
 
-    Offline is a :class:`~gateway.pipeline.Pipeline` fed the captured input
+    Offline is a :class:`~gateway.core.pipeline.Pipeline` fed the captured input
     frames in capture order, at their capture times. Timer mode: it steps where
     the capture shows a step (the first variable's output frame), at that
     frame's time. Frame mode: it steps as the live stepper does, on the frame
@@ -417,7 +417,7 @@ def replay(
     capture shows a step that no frame triggered. Returns (live, offline): for
     each step the payloads of the variables' output frames, in config order.
     """
-    from gateway.pipeline import Pipeline
+    from gateway.core.pipeline import Pipeline
 
     pipeline = Pipeline(config, db)
     inputs = {f["can_id"] for f in pipeline.can_filters() if not f["extended"]}

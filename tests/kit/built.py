@@ -8,13 +8,13 @@ from typing import Any
 
 import can
 
-from gateway.builder import Gateway
-from gateway.codec import decode
-from gateway.config import GatewayConfig
+from gateway.canbus.codec import decode
+from gateway.daemon.builder import Gateway
+from gateway.files.config import GatewayConfig
 
 
 class Built:
-    """Something around a :class:`gateway.builder.Gateway` (attribute ``gw``)."""
+    """Something around a :class:`gateway.daemon.builder.Gateway` (attribute ``gw``)."""
 
     gw: Gateway
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import yaml
 
-from gateway.config import GatewayConfig, load_config, parse_config
+from gateway.files.config import GatewayConfig, load_config, parse_config
 from kit.paths import BENCH_DBC, BENCH_YAML, DATA
 
 #: input timeout of free-running sensor threads in wall-clock tests: a sensor thread

@@ -19,12 +19,12 @@ from typing import Any
 
 import can
 
-from gateway import builder
-from gateway.bus import GatewayBus
-from gateway.config import GatewayConfig, load_config
-from gateway.loop import Loop
-from gateway.play import Pacer, Player
-from gateway.simulate import ScenarioSpec, Simulation, parse_scenario
+from gateway.canbus.bus import GatewayBus
+from gateway.daemon import builder
+from gateway.daemon.loop import Loop
+from gateway.files.config import GatewayConfig, load_config
+from gateway.tools.play import Pacer, Player
+from gateway.tools.simulate import ScenarioSpec, Simulation, parse_scenario
 from kit.built import Built
 from kit.configs import TOLERANT_TIMEOUT_S, demo_config
 from kit.virtual import STEADY
@@ -83,7 +83,7 @@ def make_rig(
     )
     gw = builder.build(config, mode=mode)
     bus = gw.open_bus() if opener is None else GatewayBus(opener, name=f"virtual:{channel}")
-    return Rig(gw, channel, bus, gw.loop(bus, **loop_kwargs))
+    return Rig(gw, channel, bus, Loop.of(gw, bus, **loop_kwargs))
 
 
 def rig_from_file(path: Path, mode: str = "timer", **loop_kwargs: Any) -> Rig:
@@ -131,7 +131,7 @@ def steady_scenario(
 class Sensors(threading.Thread):
     """The simulator's frames of ``scenario`` (default :func:`steady_scenario`) on the
     rig's channel, each at its time on the monotonic clock, by the player of
-    ``quadvote play`` (:class:`gateway.play.Player`): no sender of the tests' own.
+    ``quadvote play`` (:class:`gateway.tools.play.Player`): no sender of the tests' own.
 
     Cycle 0 leaves when the thread starts; :attr:`cycles` counts the cycles sent.
     """

@@ -7,8 +7,8 @@ from typing import Any
 
 import yaml
 
-from gateway.builder import load
-from gateway.simulate import Simulation, parse_scenario, truth_paths, write_simulation
+from gateway.daemon.builder import load
+from gateway.tools.simulate import Simulation, parse_scenario, truth_paths, write_simulation
 from kit.paths import BENCH_YAML, ROOT
 
 #: a 12 s AOA scenario with a value fault (bias on 2) and a frame fault (dropout on 4)

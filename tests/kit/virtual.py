@@ -1,7 +1,7 @@
 """A built gateway driven by the stepping core on virtual time: the tests of behaviour.
 
 Sensor frames are encoded through the config's DBC (the demo's own
-:class:`~gateway.codec.InputEncoder`), stamped with virtual times (cycle k's
+:class:`~gateway.canbus.codec.InputEncoder`), stamped with virtual times (cycle k's
 frames at ``(k + phase) * period``) and handed to :meth:`Stepper.run`: no bus,
 no thread, no wall clock, so every run of a test is the same run, on any
 machine under any load.
@@ -14,11 +14,11 @@ from collections.abc import Iterable, Iterator, Sequence
 import can
 import numpy as np
 
-from gateway.builder import Gateway, build
-from gateway.codec import InputEncoder, decode
-from gateway.config import GatewayConfig
-from gateway.pipeline import Pipeline
-from gateway.stepper import Step, Stepper
+from gateway.canbus.codec import InputEncoder, decode
+from gateway.core.pipeline import Pipeline
+from gateway.core.stepper import Step, Stepper
+from gateway.daemon.builder import Gateway, build
+from gateway.files.config import GatewayConfig
 from kit.built import Built
 from kit.configs import demo_config
 

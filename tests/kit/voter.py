@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from gateway.paramfile import params_from_mapping
+from gateway.files.paramfile import params_from_mapping
 from gateway.voter import Params, VoterBank, VoterOutput
 from kit.paths import ROOT
 

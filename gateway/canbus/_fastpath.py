@@ -1,0 +1,376 @@
+"""The codec's fast paths: everything that leans on cantools' or python-can's internals.
+
+:mod:`gateway.canbus.codec` stays on the libraries' public API; this private module
+holds the shortcuts it takes when they are proven equal to that API, so
+that an upgrade of either library touches this file only:
+
+* :func:`signal_unpacker`: decodes the signals an input frame feeds with
+  precomputed shifts and masks on the payload as one integer, instead of
+  ``Message.decode`` (which unpacks, converts and scales every signal of the
+  message into a new dict: most of a frame's cost in the pipeline);
+
+* :func:`compiled_packer`: packs a message with cantools' compiled bitstruct
+  formats (the private ``Message._codecs``), skipping the per-value conversion
+  that ``Message.encode`` repeats after the codec has already checked every value;
+* :func:`positional_frames_work`: whether python-can's ``Message`` takes its
+  arguments in the positional order :class:`VectorPacker` uses (the cheapest
+  construction);
+* :class:`VectorPacker`: every output payload of a cycle at once with numpy.
+
+Each is checked against the public path when it is built (probe payloads, both
+frame constructions) and falls back to it on any difference; docs/benchmarks.md
+has what each one saves.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import numpy as np
+from cantools.database.can import Message
+from cantools.database.conversion import BaseConversion
+
+#: a function raw-values dict -> payload
+Pack = Callable[[Mapping[str, Any]], bytes]
+#: a function payload -> the decoded values of some signals, in the order asked for
+Unpack = Callable[[bytes | bytearray], Sequence[Any]]
+
+
+def _cantools_values(message: Message, names: Sequence[str]) -> Unpack:
+    """The reference: ``Message.decode`` (numbers, no choices), then the signals asked for
+    (None for one the payload does not carry: a multiplexer page that does not select it)."""
+    decode = message.decode
+
+    def values(data: bytes | bytearray) -> list[Any]:
+        d = decode(bytes(data), decode_choices=False, scaling=True, allow_excess=False)
+        return [d.get(n) for n in names]  # type: ignore[union-attr]
+
+    return values
+
+
+def decode_probes(length: int, seed: int = 20240521) -> list[bytes]:
+    """Payloads that pin down every bit of a layout: all zeros, all ones, the two
+    alternating patterns, every bit set alone and cleared alone, and random ones."""
+    import random
+
+    rng = random.Random(seed)
+    n = 8 * length
+    full = (1 << n) - 1
+    ints = [0, full, int("55" * length or "0", 16), int("AA" * length or "0", 16)]
+    for b in range(n):
+        ints += [1 << b, full ^ (1 << b)]
+    ints += [rng.getrandbits(n) for _ in range(64)]
+    return [x.to_bytes(length, "big") for x in ints]
+
+
+def signal_unpacker(message: Message, names: Sequence[str]) -> Unpack | None:
+    """A payload -> values function for the signals ``names`` of ``message``, equal to
+    ``Message.decode(..., decode_choices=False, scaling=True)`` on payloads of exactly the
+    message's length; None when the layout is not covered or a probe differs.
+
+    Covered: a message that is neither multiplexed nor a container, and whose signals
+    asked for are integers (signed or not, any scale and offset), Intel or Motorola.
+    Then each is ``((payload >> shift) & mask)`` of the payload read as one integer (in
+    the byte order of the signal), sign-extended, then ``raw * scale + offset`` as
+    cantools computes it. The function is generated once (straight-line code, no loop
+    over signals) and proven on :func:`decode_probes` against ``Message.decode``: the
+    same values of the same types, or the same refusal, for every probe.
+    """
+    try:
+        if message.is_multiplexed() or message.is_container or not names:
+            return None
+        length = message.length
+        width = 8 * length
+        lines = []
+        env: dict[str, Any] = {"_from": int.from_bytes}
+        outs = []
+        orders = set()
+        for k, name in enumerate(names):
+            sig = message.get_signal_by_name(name)
+            if sig.is_float or sig.conversion.is_float or sig.multiplexer_ids or sig.length < 1:
+                return None
+            if sig.byte_order == "little_endian":
+                word, shift = "le", sig.start
+            else:  # the start bit is the MSB in DBC sawtooth numbering
+                msb = 8 * (sig.start // 8) + (7 - sig.start % 8)
+                word, shift = "be", width - msb - sig.length
+            if shift < 0 or shift + sig.length > width:
+                return None
+            orders.add(word)
+            mask = (1 << sig.length) - 1
+            expr = f"({word} >> {shift}) & {mask}" if shift else f"{word} & {mask}"
+            if sig.is_signed:
+                half = 1 << (sig.length - 1)
+                expr = f"(({expr}) ^ {half}) - {half}"
+            # the arithmetic cantools does: that of the conversion its factory makes of the
+            # scale and offset (a signal with choices scales through one such, too)
+            conv = sig.conversion
+            conv = BaseConversion.factory(scale=conv.scale, offset=conv.offset, is_float=False)
+            scale, offset = conv.scale, conv.offset
+            lines.append(f"    r{k} = {expr}")
+            if scale == 1 and offset == 0:  # the identity: the raw int
+                outs.append(f"r{k}")
+            else:
+                env[f"k{k}"], env[f"o{k}"] = scale, offset
+                outs.append(f"r{k} * k{k} + o{k}")
+        head = [
+            f'    {w} = _from(data, "{"little" if w == "le" else "big"}")' for w in sorted(orders)
+        ]
+        src = (
+            "def unpack(data):\n" + "\n".join(head + lines) + f"\n    return ({', '.join(outs)},)\n"
+        )
+        exec(src, env)  # only numbers of our own are in the source
+        fast: Unpack = env["unpack"]
+        slow = _cantools_values(message, names)
+        for probe in decode_probes(length):
+            try:
+                want = slow(probe)
+            except Exception:
+                return None  # cantools refuses a payload of the right length: keep to it
+            got = fast(probe)
+            if len(got) != len(want) or any(
+                type(a) is not type(b) or a != b for a, b in zip(got, want, strict=True)
+            ):
+                return None
+        return fast
+    except Exception:  # cantools internals changed: stay on the public API
+        return None
+
+
+def values_decoder(message: Message, names: Sequence[str]) -> tuple[Unpack, bool]:
+    """The decoder of ``names`` in ``message`` frames: (function, whether it is the fast one).
+
+    The function takes a payload of exactly the message's length and returns the values
+    in the order of ``names`` (None for a signal a multiplexed frame does not carry); it
+    raises where ``Message.decode`` raises.
+    """
+    fast = signal_unpacker(message, names)
+    if fast is not None:
+        return fast, True
+    return _cantools_values(message, names), False
+
+
+def keyword_frame(frame_id: int, extended: bool, data: bytes, fd: bool) -> can.Message:
+    """A python-can frame built through the public keyword API (the reference construction)."""
+    frame = can.Message(
+        arbitration_id=frame_id,
+        is_extended_id=extended,
+        dlc=len(data),
+        is_fd=fd,
+        bitrate_switch=fd,
+        check=False,
+    )
+    frame.data = data  # type: ignore[assignment]  # bytes on purpose: see codec.make_frame
+    return frame
+
+
+def compiled_packer(message: Message, probes: Sequence[Mapping[str, Any]]) -> Pack:
+    """A raw-dict -> payload function for ``message``: cantools' compiled codec when it packs
+    every probe exactly as ``Message.encode(scaling=False)`` does, else ``Message.encode``.
+
+    ``Message.encode`` spends most of its time converting values the codec has
+    already converted and checked; this packs with the same compiled formats
+    (what ``cantools.database.utils.encode_data`` does after its conversion loop).
+    """
+
+    def slow(d: Mapping[str, Any]) -> bytes:
+        return message.encode(dict(d), scaling=False, strict=False)
+
+    codecs = getattr(message, "_codecs", None)
+    try:
+        formats = codecs["formats"]  # type: ignore[index]
+        if codecs["multiplexers"]:  # type: ignore[index]
+            return slow
+        big, little, length = formats.big_endian, formats.little_endian, message.length
+
+        def fast(d: Mapping[str, Any]) -> bytes:
+            u = int.from_bytes(big.pack(d), "big") | int.from_bytes(little.pack(d), "little")
+            return u.to_bytes(length, "big")
+
+        for probe in probes:
+            if fast(probe) != slow(probe):
+                return slow
+        return fast
+    except Exception:  # cantools internals changed: stay on the public API
+        return slow
+
+
+def positional_frames_work() -> bool:
+    """Whether python-can's ``Message(timestamp, arbitration_id, is_extended_id,
+    is_remote_frame, is_error_frame, channel, dlc, data, is_fd, is_rx, bitrate_switch)``
+    positional order holds (the cheapest call; :class:`VectorPacker` passes ``fd`` as both
+    ``is_fd`` and ``bitrate_switch``), checked once against :func:`keyword_frame`, the
+    keyword construction it falls back to."""
+    slots = (
+        "timestamp",
+        "arbitration_id",
+        "is_extended_id",
+        "is_remote_frame",
+        "is_error_frame",
+        "channel",
+        "dlc",
+        "data",
+        "is_fd",
+        "is_rx",
+        "bitrate_switch",
+        "error_state_indicator",
+    )
+    try:
+        for fid, ext, fd in ((0x123, True, True), (0x45, False, False)):
+            data = b"\x01\x02\x03"
+            a = can.Message(0.0, fid, ext, False, False, None, 3, None, fd, True, fd)
+            a.data = data  # type: ignore[assignment]  # as VectorPacker.frames builds it
+            b = keyword_frame(fid, ext, data, fd)
+            if not all(getattr(a, k) == getattr(b, k) for k in slots):
+                return False
+    except Exception:
+        return False
+    return True
+
+
+POSITIONAL_FRAMES = positional_frames_work()
+
+
+@dataclass
+class PackPlan:
+    """How the encoder fills one output message from its output matrix."""
+
+    message: Message
+    const: dict[str, int | float]  # raw values of the signals quadvote does not fill
+    names: tuple[str, ...]  # the signals filled from the output matrix ...
+    pick: Any  # ... an itemgetter of their columns
+    pack: Pack  # the per-frame packer of the message
+    counter_mod: int
+    cols: tuple[int, ...]  # the matrix column of each of ``names``
+    domain: tuple[tuple[int, int], ...]  # the raw values each of ``names`` can get
+
+
+def frame_args(message: Message) -> tuple[int, bool, int, bool]:
+    """(id, extended, length, fd) of the frames built for ``message``."""
+    fd = message.is_fd or message.length > 8
+    return message.frame_id, message.is_extended_frame, message.length, fd
+
+
+class VectorPacker:
+    """Packs every output message at once with numpy, for the common layout only.
+
+    Qualifies when every output message is at most 8 bytes, not multiplexed, and all
+    its signals are little-endian integers that do not overlap: then a message's
+    payload is the little-endian 64-bit integer ``OR_s ((raw_s mod 2**len_s) << start_s)``,
+    the constant-filled signals folded into one constant. :meth:`build` proves it
+    against the per-frame packer (``PackPlan.pack``) on probe rows: every signal at
+    the low and the high end of the values it can get (and mixes, and random rows); any
+    difference, and any message that does not qualify, keeps the per-frame path.
+    """
+
+    def __init__(self, plans: Sequence[PackPlan]) -> None:
+        n = len(plans)
+        width = max(len(p.names) for p in plans)
+        flat = np.zeros((n, width), dtype=np.intp)
+        mask = np.zeros((n, width), dtype=np.uint64)
+        shift = np.zeros((n, width), dtype=np.uint64)
+        const = np.zeros(n, dtype=np.uint64)
+        for v, p in enumerate(plans):
+            msg = p.message
+            if msg.length > 8 or msg.is_multiplexed():
+                raise ValueError(f"{msg.name}: longer than 8 bytes or multiplexed")
+            for sig in msg.signals:
+                if sig.byte_order != "little_endian" or sig.is_float or sig.is_multiplexer:
+                    raise ValueError(f"{msg.name}: {sig.name} is not a little-endian integer")
+                if sig.multiplexer_ids or sig.start + sig.length > 8 * msg.length:
+                    raise ValueError(f"{msg.name}: {sig.name} is multiplexed or outside")
+            used = 0
+            bits = {}
+            for sig in msg.signals:
+                m = (1 << sig.length) - 1
+                bits[sig.name] = (sig.start, m)
+                if used & (m << sig.start):
+                    raise ValueError(f"{msg.name}: {sig.name} overlaps another signal")
+                used |= m << sig.start
+            if len(set(p.names)) != len(p.names):
+                raise ValueError(f"{msg.name}: one signal filled twice")
+            c = 0
+            for name, raw in p.const.items():
+                start, m = bits[name]
+                c |= (int(raw) & m) << start
+            const[v] = c
+            for k, (name, col) in enumerate(zip(p.names, p.cols, strict=True)):
+                start, m = bits[name]
+                flat[v, k] = col * n + v  # the matrix is (columns x variables)
+                mask[v, k] = m
+                shift[v, k] = start
+            flat[v, len(p.names) :] = v  # padding: any column, mask 0
+        self._flat, self._mask, self._shift, self._const = flat, mask, shift, const
+        self._frames = [frame_args(p.message) for p in plans]
+        self._gather = np.zeros((n, width), dtype=np.int64)
+
+    @classmethod
+    def build(cls, plans: Sequence[PackPlan], ncols: int) -> VectorPacker | None:
+        """The packer, or None when a message does not qualify or a probe differs.
+
+        ``ncols`` is the number of rows of the output matrix (one per column of the layout).
+        """
+        if not plans:
+            return None
+        try:
+            vp = cls(plans)
+        except (ValueError, AttributeError, TypeError, OverflowError):
+            return None
+        # per message, probe rows of its matrix signals: all low, all high, alternating,
+        # then random picks of the two ends and random values in between
+        rng = np.random.default_rng(20240521)
+        rows_of = []
+        for p in plans:
+            lo = np.array([d[0] for d in p.domain], dtype=np.int64)
+            hi = np.array([d[1] for d in p.domain], dtype=np.int64)
+            k = len(p.domain)
+            ends = [np.zeros(k, dtype=bool), np.ones(k, dtype=bool), np.arange(k) % 2 == 1]
+            ends += [np.arange(k) % 2 == 0, *(rng.random((4, k)) < 0.5)]
+            rows = [np.where(e, hi, lo) for e in ends]
+            rows += list(rng.integers(lo, hi, size=(12, k), endpoint=True))
+            rows_of.append([r.tolist() for r in rows])
+        m = np.zeros((ncols, len(plans)), dtype=np.int64)
+        try:
+            for j in range(len(rows_of[0])):
+                for v, p in enumerate(plans):
+                    m[list(p.cols), v] = rows_of[v][j]
+                got = vp.payloads(m)
+                for v, p in enumerate(plans):
+                    d = dict(zip(p.names, rows_of[v][j], strict=True))
+                    d.update(p.const)
+                    if bytes(got[8 * v : 8 * v + p.message.length]) != p.pack(d):
+                        return None
+        except Exception:  # the per-frame packer refuses a probe: keep to it
+            return None
+        return vp
+
+    def payloads(self, m: np.ndarray) -> bytes:
+        """8 bytes per message (its payload first) from the int64 (columns x variables)
+        output matrix of the encoder."""
+        g = self._gather
+        np.take(m, self._flat, out=g)  # indices into m flattened in C order
+        u = g.view(np.uint64)  # two's complement: the bits of negative raws
+        np.bitwise_and(u, self._mask, out=u)
+        np.left_shift(u, self._shift, out=u)
+        w = np.bitwise_or.reduce(u, axis=1)
+        w |= self._const
+        return w.astype("<u8", copy=False).tobytes()
+
+    def frames(self, m: np.ndarray) -> list[can.Message]:
+        buf = self.payloads(m)
+        out = []
+        if POSITIONAL_FRAMES:
+            msg = can.Message
+            a = 0
+            for fid, ext, n, fd in self._frames:
+                frame = msg(0.0, fid, ext, False, False, None, n, None, fd, True, fd)
+                frame.data = buf[a : a + n]  # type: ignore[assignment]  # bytes: see make_frame
+                out.append(frame)
+                a += 8
+        else:
+            for v, (fid, ext, n, fd) in enumerate(self._frames):
+                out.append(keyword_frame(fid, ext, buf[8 * v : 8 * v + n], fd))
+        return out

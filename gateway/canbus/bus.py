@@ -1,0 +1,542 @@
+"""The CAN bus as the real-time loop needs it: open, wait, drain, send, reconnect.
+
+Why a wrapper around ``can.BusABC`` and not python-can's Notifier: the loop must
+wait for frames *and* for its own deadline in one call, without a polling sleep
+and without a second thread. The Notifier runs a thread per bus and never tells
+its listeners about a receive timeout. Where the interface has a file
+descriptor (socketcan, udp_multicast) the wait is a ``select`` on it up to the
+deadline, and the queue is then drained with ``recv(0)``; the ``virtual``
+interface has none, so there the wait is ``recv(remaining time)``.
+
+Draining is bounded by the deadline: frames are handed on while the slot has
+time, and a wait returns at its deadline even with frames still queued, so the
+loop steps on its grid whatever arrives. What is still queued then is the
+caller's to :meth:`GatewayBus.shed` (read and dropped without decoding, within a
+time budget, and counted); the kernel's receive queue bounds the rest.
+
+Faults of the bus never end the loop:
+
+* a full transmit queue (SocketCAN raises ENOBUFS, errno 105, at once when the
+  interface's transmit queue is full, whatever the send timeout) or a send
+  timeout is retried within the cycle's budget, then the frame is dropped; both
+  are counted in :class:`BusStats`;
+* an interface that goes away mid-run (ENETDOWN, ENODEV, no route for a
+  multicast group, a closed bus) starts an *outage*: waits return no frames
+  (the pipeline's input timeouts then make every input validity 0, the outputs
+  honestly show quality 0), sends are dropped, and the bus is looked at again:
+  a socketcan link's state on every cycle, elsewhere a reopen every
+  ``resume_s / 2`` seconds, so that it resumes within ``resume_s`` (0.5 s by
+  default) of the link coming back.
+
+One outage is one ``disconnects`` and one ``reconnects``, however long it lasts.
+The kernel accepts a bind on a SocketCAN interface that is down, and the next
+receive or send then fails again with ENETDOWN: so for socketcan the bus is
+reopened only once the interface is up (``IFF_UP``, asked of the kernel with
+``SIOCGIFFLAGS``), and elsewhere a reopened bus is on probation until a frame
+has gone out or come in; a failure on probation continues the same outage.
+
+Only opening at start is fatal: :func:`open_bus` raises :class:`BusError` with
+one line, for socketcan including the commands that create ``vcan0``.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import logging
+import math
+import select
+import socket
+import struct
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import can
+from can.typechecking import CanFilter
+
+from gateway.canbus.clock import MONOTONIC, Clock
+from gateway.errors import BusError
+
+if TYPE_CHECKING:
+    from gateway.files.config import BusConfig
+
+log = logging.getLogger(__name__)
+
+#: errno values that mean "the interface is gone", not "this one frame failed";
+#: ENETUNREACH, EHOSTUNREACH and EADDRNOTAVAIL are what udp_multicast gets when the
+#: interface carrying its group goes down (its route goes with it)
+GONE_ERRNOS = frozenset(
+    {
+        errno.ENETDOWN,
+        errno.ENODEV,
+        errno.ENXIO,
+        errno.EBADF,
+        errno.ENOTCONN,
+        errno.EPIPE,
+        errno.ENETUNREACH,
+        errno.EHOSTUNREACH,
+        errno.EADDRNOTAVAIL,
+    }
+)
+
+#: how a send that keeps failing backs off inside the cycle budget (seconds)
+SEND_RETRY_FIRST_S = 50e-6
+SEND_RETRY_MAX_S = 1e-3
+
+#: the default bound on resuming after the link comes back (config ``bus.resume_s``)
+RESUME_S = 0.5
+
+#: linux/if.h, linux/sockios.h: the interface flag asked for, and the ioctl asking
+IFF_UP = 0x1
+SIOCGIFFLAGS = 0x8913
+
+#: receives each frame with its arrival time on the bus's clock
+Sink = Callable[[can.Message, float], None]
+
+VCAN_HINT = "modprobe vcan; ip link add dev {ch} type vcan; ip link set up {ch}"
+
+
+@dataclass
+class BusStats:
+    """Counters of the bus itself (the pipeline counts what the frames contain)."""
+
+    received: int = 0
+    sent: int = 0
+    send_retries: int = 0  # retries of a send (ENOBUFS, timeout, queue full)
+    enobufs: int = 0  # of which ENOBUFS
+    send_timeouts: int = 0  # of which a send timeout
+    send_dropped: int = 0  # frames given up on when the cycle budget ran out
+    recv_errors: int = 0  # receive errors that did not take the interface down
+    disconnects: int = 0  # outages: the interface went away mid-run
+    reconnects: int = 0  # outages ended: the interface is back and carries frames
+    reconnect_failures: int = 0  # reopen attempts that failed or did not last
+    link_down_polls: int = 0  # looks at a socketcan link that was still down
+    backlog_slots: int = 0  # waits that returned at their deadline with frames still queued
+    shed: int = 0  # frames read and dropped undecoded (see GatewayBus.shed)
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+def bus_kwargs(config: BusConfig, can_filters: Sequence[CanFilter] | None = None) -> dict[str, Any]:
+    """The keyword arguments for ``can.Bus`` from the config's ``bus`` section: the one
+    place a bus is described to python-can.
+
+    ``interface`` and ``channel`` are always given: where they are missing,
+    python-can merges ``~/can.conf``, ``/etc/can.conf``, ``~/.canrc`` and
+    ``CAN_*`` environment variables into the bus, settings the config never saw.
+    """
+    kwargs: dict[str, Any] = dict(config.options)
+    kwargs.update(
+        interface=config.interface,
+        channel=config.channel,
+        receive_own_messages=False,
+        can_filters=list(can_filters) if can_filters else None,
+    )
+    if config.bitrate is not None:
+        kwargs["bitrate"] = config.bitrate
+    if config.interface == "virtual":
+        # the virtual bus takes a protocol, not an ``fd`` flag
+        kwargs["protocol"] = can.CanProtocol.CAN_FD if config.fd else can.CanProtocol.CAN_20
+    else:
+        kwargs["fd"] = config.fd
+    return kwargs
+
+
+def _same(seconds: float) -> float:
+    return seconds
+
+
+def _describe(exc: BaseException) -> str:
+    """One line for an exception, following ``__cause__`` to the OS error."""
+    inner = exc
+    while inner.__cause__ is not None:
+        inner = inner.__cause__
+    if isinstance(inner, OSError) and inner.strerror:
+        return inner.strerror
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def open_bus(config: BusConfig, can_filters: Sequence[CanFilter] | None = None) -> can.BusABC:
+    """Open the python-can bus of a config's ``bus`` section or raise a one-line
+    :class:`BusError`."""
+    kwargs = bus_kwargs(config, can_filters)
+    interface, channel = config.interface, config.channel
+    try:
+        return can.Bus(**kwargs)
+    except (can.CanError, OSError, ValueError, TypeError, ImportError) as exc:
+        where = f"cannot open {interface} channel {channel}: {_describe(exc)}"
+        if interface == "socketcan":
+            where += f"; create it with: {VCAN_HINT.format(ch=channel)}"
+        elif interface == "udp_multicast" and "msgpack" in str(exc):
+            where += " (pip install msgpack)"
+        raise BusError(where) from exc
+
+
+def _error_errno(exc: BaseException) -> int | None:
+    code = getattr(exc, "error_code", None)
+    if isinstance(code, int):
+        return code
+    if isinstance(exc, OSError):
+        return exc.errno
+    cause = exc.__cause__
+    return _error_errno(cause) if cause is not None else None
+
+
+def link_is_up(name: str) -> bool:
+    """Is the network interface ``name`` there and administratively up (``IFF_UP``)?
+
+    Asked of the kernel with ``SIOCGIFFLAGS`` on a throwaway local socket, which
+    answers for the caller's own network namespace (``/sys/class/net`` answers
+    for the namespace sysfs was mounted in). A missing interface is down.
+    """
+    raw = name.encode()
+    if not raw or len(raw) >= 16 or b"\0" in raw:
+        return False
+    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as sock:
+        try:
+            reply = fcntl.ioctl(sock.fileno(), SIOCGIFFLAGS, struct.pack("16sH14x", raw, 0))
+        except OSError:
+            return False
+    (flags,) = struct.unpack_from("H", reply, 16)
+    return bool(flags & IFF_UP)
+
+
+def is_gone(exc: BaseException) -> bool:
+    """Does this error mean the interface itself is gone (not just one frame)?"""
+    if _error_errno(exc) in GONE_ERRNOS:
+        return True
+    # python-can's virtual bus after shutdown(); socketcan on a closed socket
+    return "closed" in str(exc).lower()
+
+
+class GatewayBus:
+    """A bus that the loop can always use, connected or not.
+
+    ``opener`` (re)opens the python-can bus; it is called once at construction
+    unless ``bus`` is given (an injected bus, e.g. a ``virtual`` one in a test).
+    ``link_check`` says whether the interface is up before a reopen is tried
+    (:func:`link_is_up` of the channel for socketcan); without one, a reopened
+    bus is on probation until a frame has gone out or come in.
+    """
+
+    def __init__(
+        self,
+        opener: Callable[[], can.BusABC],
+        bus: can.BusABC | None = None,
+        *,
+        name: str = "bus",
+        clock: Clock | Callable[[], float] = MONOTONIC,
+        resume_s: float = RESUME_S,
+        link_check: Callable[[], bool] | None = None,
+    ) -> None:
+        if not (resume_s > 0 and math.isfinite(resume_s)):
+            raise ValueError(f"resume_s must be a positive number of seconds (got {resume_s!r})")
+        self._opener = opener
+        self.name = name
+        # a Clock knows how its seconds relate to real ones (the demo's faster clock);
+        # any other callable (a test's virtual clock) runs at real speed
+        self._real_seconds: Callable[[float], float] = _same
+        if isinstance(clock, Clock):
+            self.clock, self._real_seconds = clock.now, clock.real_seconds
+        else:
+            self.clock = clock
+        #: after the link comes back, the bus resumes within this many seconds
+        self.resume_s = resume_s
+        self.link_check = link_check
+        self.stats = BusStats()
+        self.bus: can.BusABC | None = bus if bus is not None else opener()
+        self._fileno: int | None = self._fileno_of(self.bus)
+        self._filters: list[CanFilter] | None = None
+        self._outage = False  # lost, and not yet back (reopened and proven)
+        self._outage_since = 0.0
+        self._next_attempt = 0.0
+        self._closed = False
+
+    @classmethod
+    def open(
+        cls,
+        config: BusConfig,
+        can_filters: Sequence[CanFilter] | None = None,
+        *,
+        clock: Clock | Callable[[], float] = MONOTONIC,
+    ) -> GatewayBus:
+        """Open the config's bus (BusError if missing) and remember how to reopen it.
+
+        ``config.resume_s`` bounds the resume after an outage; a socketcan channel
+        is reopened only once its link is up (:func:`link_is_up`).
+        """
+        filters = list(can_filters) if can_filters else None
+
+        def opener() -> can.BusABC:
+            return open_bus(config, filters)
+
+        check = None
+        if config.interface == "socketcan" and isinstance(config.channel, str):
+            name = config.channel
+
+            def check() -> bool:
+                return link_is_up(name)
+
+        gw = cls(
+            opener,
+            name=f"{config.interface}:{config.channel}",
+            clock=clock,
+            resume_s=getattr(config, "resume_s", RESUME_S),
+            link_check=check,
+        )
+        gw._filters = filters
+        return gw
+
+    @staticmethod
+    def _fileno_of(bus: can.BusABC | None) -> int | None:
+        if bus is None:
+            return None
+        try:
+            fd = bus.fileno()
+        except (NotImplementedError, AttributeError, OSError, ValueError):
+            return None
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
+    @property
+    def connected(self) -> bool:
+        """Not in an outage: the bus is open and, since a loss, proven to carry frames."""
+        return self.bus is not None and not self._outage
+
+    def set_filters(self, can_filters: Sequence[CanFilter] | None) -> None:
+        """New kernel (or python-can) filters, e.g. after a config reload; kept for reopens."""
+        self._filters = list(can_filters) if can_filters else None
+        if self.bus is not None:
+            self.bus.set_filters(self._filters)
+
+    # -- connection state -------------------------------------------------------
+    def _drop(self) -> None:
+        bus, self.bus, self._fileno = self.bus, None, None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except Exception as close_exc:  # a dead socket may fail to close: fine
+                log.debug("%s: shutdown after loss failed: %s", self.name, close_exc)
+
+    def _lost(self, exc: BaseException, during: str) -> None:
+        """The interface went away: drop the bus; a new outage, or the same one going on."""
+        now = self.clock()
+        if self._outage:  # a reopened bus failed on probation: still the same outage
+            self.stats.reconnect_failures += 1
+            log.debug("%s: still down (%s during %s)", self.name, _describe(exc), during)
+        else:
+            self._outage = True
+            self._outage_since = now
+            self.stats.disconnects += 1
+            log.warning(
+                "%s: interface lost during %s (%s); voting on timed-out inputs until it is back",
+                self.name,
+                during,
+                _describe(exc),
+            )
+        self._drop()
+        self._next_attempt = now + self.resume_s / 2
+
+    def _confirm(self) -> None:
+        """A frame went out or came in on a reopened bus: the outage is over."""
+        self._outage = False
+        self.stats.reconnects += 1
+        log.warning(
+            "%s: interface back, voting on it again (outage of %.1f s)",
+            self.name,
+            self._real_seconds(self.clock() - self._outage_since),
+        )
+
+    def maybe_reconnect(self, now: float | None = None) -> bool:
+        """While in an outage, look at the interface again: its link state on every call
+        where there is one to ask (socketcan), else a reopen every ``resume_s / 2``.
+
+        Returns whether the bus is open to use: connected, or reopened and on
+        probation (:attr:`connected` turns True once a frame has moved on it).
+        Cheap to call every cycle: an ioctl, or a comparison of two numbers.
+        """
+        if self._closed:
+            return False
+        if self.bus is not None:  # connected, or reopened and on probation
+            return True
+        now = self.clock() if now is None else now
+        if self.link_check is not None:  # one ioctl: asked on every call while down
+            try:
+                up = self.link_check()
+            except Exception as exc:  # a check that fails says nothing: reopen and see
+                log.debug("%s: link check failed: %s", self.name, _describe(exc))
+                up = True
+            if not up:
+                self.stats.link_down_polls += 1
+                return False
+        elif now < self._next_attempt:  # no link state to ask: reopen every resume_s / 2
+            return False
+        self._next_attempt = now + self.resume_s / 2
+        try:
+            bus = self._opener()
+        except Exception as exc:  # BusError from open_bus, anything from a custom opener
+            self.stats.reconnect_failures += 1
+            log.debug("%s: reopen failed: %s", self.name, _describe(exc))
+            return False
+        if self._filters is not None:  # those of the last reload, not the opener's own
+            bus.set_filters(self._filters)
+        self.bus, self._fileno = bus, self._fileno_of(bus)
+        if self.link_check is not None:  # the kernel says the link is up: trust it
+            self._confirm()
+        return True
+
+    # -- receive ----------------------------------------------------------------
+    def _recv(self, timeout: float) -> can.Message | None:
+        assert self.bus is not None
+        try:
+            msg = self.bus.recv(timeout)
+        except (can.CanError, OSError) as exc:
+            if is_gone(exc):
+                self._lost(exc, "receive")
+            else:
+                self.stats.recv_errors += 1
+                log.debug("%s: receive error: %s", self.name, _describe(exc))
+            return None
+        if msg is not None:
+            self.stats.received += 1
+            if self._outage:
+                self._confirm()
+        return msg
+
+    def _readable(self) -> bool:
+        """Is a frame still queued? (interfaces without a file descriptor: unknown, False)."""
+        if self._fileno is None:
+            return False
+        try:
+            ready, _, _ = select.select([self._fileno], [], [], 0.0)
+        except (OSError, ValueError):
+            return False
+        return bool(ready)
+
+    def drain(self, sink: Sink, until: float = math.inf, limit: int = 100_000) -> int:
+        """Hand the frames already queued (``recv(0)``) to ``sink(msg, arrival time)``.
+
+        Stops when the queue is empty, at ``until`` on the bus's clock, or after
+        ``limit`` frames; a drain cut short by ``until`` with frames still queued
+        counts a ``backlog_slots``.
+        """
+        n = 0
+        while self.bus is not None and n < limit:
+            now = self.clock()
+            if now >= until:
+                if self._readable():
+                    self.stats.backlog_slots += 1
+                break
+            msg = self._recv(0.0)
+            if msg is None:
+                break
+            sink(msg, self.clock())
+            n += 1
+        return n
+
+    def shed(self, until: float, older_than_s: float, sink: Sink) -> int:
+        """Drop queued frames undecoded while they are stale; hand on the first fresh one.
+
+        For the loop after a slot that stepped with frames still queued: a frame
+        that has waited in the kernel's queue longer than ``older_than_s`` (its
+        receive timestamp, the wall clock on socketcan, against ``time.time()``)
+        is older than a newer sample behind it, and dropping it costs less than
+        decoding it. The first frame younger than that goes to ``sink`` and ends
+        the shedding, so sensors that merely arrive at a deadline lose nothing.
+        Stops at ``until`` on the bus's clock. Counted in ``stats.shed``.
+        """
+        n = 0
+        while self.bus is not None and self.clock() < until:
+            msg = self._recv(0.0)
+            if msg is None:
+                break
+            stamp = msg.timestamp
+            if not stamp or time.time() - stamp <= older_than_s:
+                sink(msg, self.clock())
+                break
+            n += 1
+        self.stats.shed += n
+        return n
+
+    def wait(self, deadline: float, sink: Sink) -> int:
+        """Block until at least one frame or ``deadline``, then drain into ``sink``.
+
+        ``sink(msg, t)`` gets each frame as it is taken off the bus, stamped with
+        the monotonic time of that moment, so that a caller feeding its pipeline
+        there stamps and decodes frame by frame (the newest frame's stamp is not
+        followed by the decoding of a whole batch).
+
+        No polling sleep: a ``select`` on the bus's file descriptor, or the
+        ``virtual`` bus's own blocking ``recv(timeout)``. The drain stops at
+        ``deadline``, so a flood cannot hold the caller past it. While
+        disconnected this just sleeps to the deadline (reconnecting is the
+        caller's business, see :meth:`maybe_reconnect`). Returns the number of
+        frames handed on.
+        """
+        remaining = self._real_seconds(deadline - self.clock())
+        if self.bus is None:
+            if remaining > 0:
+                time.sleep(remaining)
+            return 0
+        if self._fileno is not None:
+            if remaining > 0:
+                try:
+                    ready, _, _ = select.select([self._fileno], [], [], remaining)
+                except (OSError, ValueError) as exc:
+                    self._lost(exc, "select")
+                    return 0
+                if not ready:
+                    return 0
+            return self.drain(sink, until=deadline)
+        # no file descriptor (virtual): the blocking recv is the wait
+        msg = self._recv(max(remaining, 0.0))
+        if msg is None:
+            return 0
+        sink(msg, self.clock())
+        return 1 + self.drain(sink, until=deadline)
+
+    # -- send -------------------------------------------------------------------
+    def send(self, msg: can.Message, budget_end: float) -> bool:
+        """Send one frame, retrying ENOBUFS / timeouts until ``budget_end``; True if sent.
+
+        Never raises: a frame that cannot go out in time is dropped and counted,
+        a lost interface starts (or continues) an outage.
+        """
+        if self.bus is None:
+            self.stats.send_dropped += 1
+            return False
+        pause = SEND_RETRY_FIRST_S
+        while True:
+            try:
+                self.bus.send(msg, timeout=0.0)
+            except can.CanTimeoutError:
+                self.stats.send_timeouts += 1
+            except (can.CanError, OSError) as exc:
+                if is_gone(exc):
+                    self._lost(exc, "send")
+                    self.stats.send_dropped += 1
+                    return False
+                if _error_errno(exc) == errno.ENOBUFS:
+                    self.stats.enobufs += 1
+            else:
+                self.stats.sent += 1
+                if self._outage:
+                    self._confirm()
+                return True
+            now = self.clock()
+            if now + pause > budget_end:
+                self.stats.send_dropped += 1
+                return False
+            self.stats.send_retries += 1
+            time.sleep(pause)  # the queue drains at the bus's bit rate: give it a moment
+            pause = min(pause * 2.0, SEND_RETRY_MAX_S)
+
+    def shutdown(self) -> None:
+        """Close the bus for good (idempotent): no reconnect after this."""
+        self._closed = True
+        bus, self.bus, self._fileno = self.bus, None, None
+        if bus is not None:
+            bus.shutdown()

@@ -1,0 +1,13 @@
+"""The clock-free core: frames and times in, one voter bank step, outputs out.
+
+``pipeline`` (decode into the sample table, the bank step, encode, fault events),
+``stepper`` (when to step: the slot grid, timer and frame modes, skipped slots, the
+reload swap), ``reset`` (the Reset gate: who may Reset, and when) and ``scenario``
+(input scenarios for the voter). The live loop, replay, sweeps and the tests drive
+this layer with the same frames at the same times and get the same steps.
+
+May import: the voter, the CAN edge's codec and DBC layout (``gateway.canbus.codec``,
+``dbc``, ``e2e``), the config objects (``gateway.files.config``), ``gateway.errors``.
+Never the bus, a file, the clock, the daemon, a tool or the CLI
+(tests/test_layers.py checks it).
+"""

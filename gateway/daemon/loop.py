@@ -1,0 +1,532 @@
+"""The live loop: the stepping core on a real clock, with the bus, the sends and statistics.
+
+When the gateway steps (the slot grid, frame mode, the deadline fallback, the
+slots skipped after an overrun, the reload swap) is :mod:`gateway.core.stepper`'s
+business. This shell adds what needs a real clock and real I/O:
+
+* the wait on the bus up to the slot's deadline (a ``select``, or the virtual
+  bus's blocking ``recv``: no polling sleep), each frame handed to the stepper
+  with the time it was taken off the bus; deadlines are absolute
+  (``next += period``, never ``sleep(period)``), so the grid never drifts;
+* overload: the wait hands frames on only until the deadline, so the step is
+  on time whatever arrives; after a slot that stepped with frames still queued,
+  the stale ones (older than a period) are dropped undecoded (within a quarter
+  period), counted in the
+  status frames (``frames_shed``, ``backlog_cycles``) and in the record (one
+  ``overload`` / ``overload_end`` pair per episode);
+* the sends: the outputs at once after a step (frame mode's latency is
+  arrival -> send), then the status frame every ``status_divisor`` steps;
+* statistics, nothing hidden: *lateness* is the wake-up at the deadline minus
+  the deadline, a *late cycle* one later than ``late_threshold_s``, an
+  *overrun* a slot whose work ends past the next deadline (the deadlines it
+  passed are skipped and counted);
+* the maintenance record and the log go through queues to threads of their
+  own (:mod:`gateway.daemon.record_writer`, a ``QueueHandler``): this thread does no
+  file, database or network I/O beyond the bus, and systemd's notify datagram,
+  a non-blocking local send that must come from here (a stalled loop must stop
+  pinging the watchdog);
+* local Reset requests (``quadvote reset``) arrive from the socket's own thread
+  through an inbox the stepping core empties at a step: this thread never
+  touches that socket;
+* control by flags, so that signal handlers and tests share one path:
+  :meth:`Loop.request_stop` (SIGTERM, SIGINT: stop after the current slot) and
+  :meth:`Loop.request_reload` (SIGHUP: the config is read and checked in a
+  helper thread, and swapped in after a step; a bad one is logged in one line
+  and the running one goes on);
+* ``gc.freeze()`` after start-up and after a reload (``freeze_gc``): everything
+  alive then is never scanned again, so a full collection cannot land in a
+  slot (docs/benchmarks.md has the figures).
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from gateway.canbus.bus import GatewayBus
+from gateway.canbus.clock import MONOTONIC, Clock
+from gateway.core.pipeline import Pipeline, StepResult
+from gateway.core.reset import ResetInbox
+from gateway.core.stepper import LoopSettings, Step, Stepper, StepStats
+from gateway.daemon import rt
+from gateway.daemon.builder import Gateway
+from gateway.daemon.record_writer import RecordWriter
+from gateway.daemon.sdnotify import SdNotify
+from gateway.errors import QuadvoteError
+
+log = logging.getLogger(__name__)
+
+#: the GIL switch interval while a reload parses in its thread (default 5 ms)
+RELOAD_SWITCH_INTERVAL_S = 0.0005
+
+#: how many per-cycle samples (lateness, latency, cpu) the statistics keep
+SAMPLE_WINDOW = 1 << 17
+
+#: how many late cycles and overruns :attr:`LoopStats.incidents` keeps (the newest)
+INCIDENT_WINDOW = 1024
+
+#: the rate check after the first second: warn when more deadlines than this were skipped
+RATE_CHECK_S = 1.0
+RATE_SKIPPED_FRACTION = 0.1
+
+
+def _percentile(values: Sequence[float], q: float) -> float:
+    if not values:
+        return math.nan
+    ordered = sorted(values)
+    k = min(len(ordered) - 1, max(0, math.ceil(q / 100.0 * len(ordered)) - 1))
+    return ordered[k]
+
+
+@dataclass(frozen=True)
+class Incident:
+    """A late cycle (woke at ``end``, after ``deadline``) or an overrun (work ended at
+    ``end``, past the next ``deadline``), on the loop's clock, to line them up with
+    other records of the machine (bench/gateway.py matches them with host steal time)."""
+
+    kind: str  # "late" or "overrun"
+    deadline: float
+    end: float
+
+    @property
+    def excess_s(self) -> float:
+        return self.end - self.deadline
+
+
+@dataclass
+class LoopStats(StepStats):
+    """The stepping counters and the live ones, readable while the loop runs."""
+
+    overruns: int = 0  # slots whose work ended past the next deadline
+    late_cycles: int = 0  # wake-up later than the late threshold
+    max_lateness_s: float = 0.0
+    frames_in: int = 0
+    frames_out: int = 0
+    status_frames: int = 0
+    events: int = 0
+    reloads: int = 0
+    reload_errors: int = 0
+    lateness_s: deque[float] = field(default_factory=lambda: deque(maxlen=SAMPLE_WINDOW))
+    latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=SAMPLE_WINDOW))
+    cpu_s: deque[float] = field(default_factory=lambda: deque(maxlen=SAMPLE_WINDOW))
+    incidents: deque[Incident] = field(default_factory=lambda: deque(maxlen=INCIDENT_WINDOW))
+
+    def summary(self) -> dict[str, float]:
+        """p50/p99/max of lateness, latency and CPU per cycle, in seconds."""
+        out: dict[str, float] = {}
+        for name in ("lateness_s", "latency_s", "cpu_s"):
+            values = list(getattr(self, name))
+            base = name[:-2]
+            out[f"{base}_p50"] = _percentile(values, 50)
+            out[f"{base}_p99"] = _percentile(values, 99)
+            out[f"{base}_max"] = max(values) if values else math.nan
+        return out
+
+
+class Loop:
+    """The gateway's real-time loop; :meth:`run` in the main thread or any other."""
+
+    @classmethod
+    def of(cls, gateway: Gateway, bus: GatewayBus, **kwargs: Any) -> Loop:
+        """The loop that runs ``gateway`` (as :mod:`gateway.daemon.builder` built it) on
+        ``bus``; keywords: the constructor's. The builder builds, the loop runs: the
+        arrow goes from here to the builder, never back."""
+        return cls(gateway.pipeline, bus, gateway.settings, **kwargs)
+
+    def __init__(
+        self,
+        pipeline: Pipeline,
+        bus: GatewayBus,
+        settings: LoopSettings,
+        *,
+        record: RecordWriter | None = None,
+        notifier: SdNotify | None = None,
+        reloader: Callable[[], Gateway] | None = None,
+        clock: Clock = MONOTONIC,
+        after_slot: Callable[[Loop], None] | None = None,
+        resets: ResetInbox | None = None,
+    ) -> None:
+        """``resets``: the local Reset requests (``quadvote reset``) the socket's thread
+        (:mod:`gateway.daemon.reset_socket`) hands over; the stepping core decides them."""
+        self.bus = bus
+        self.record = record
+        self.notifier = notifier or SdNotify(env={})
+        self.reloader = reloader
+        self.clock = clock
+        self.after_slot = after_slot  # a hook run at the end of every slot (tests, demo)
+        self.stats = LoopStats()
+        self.stepper = Stepper(pipeline, settings, stats=self.stats, resets=resets)
+        self._stop = threading.Event()
+        self._reload_requested = False
+        self._reload_thread: threading.Thread | None = None
+        self._reload_result: Gateway | None = None
+        self._reload_error: str | None = None
+        self._switch_interval = sys.getswitchinterval()
+        self.running = threading.Event()  # set once the first slot has begun
+        #: the slot grid's origin on the loop's clock: slot k ends at started_at + (k+1) * period
+        self.started_at: float | None = None
+        self._was_connected = True
+        self._latency_mark = -math.inf  # the input frame the last latency sample ran from
+        self._gc_enabled = True  # whether to turn the collector back on after a reload
+        self._backlog_mark = 0  # bus.stats.backlog_slots seen so far
+        self._overload_since: float | None = None  # an overload under way: since when
+        self._overload_last = 0.0  # its last cycle with a backlog
+        self._overload_marks = (0, 0)  # backlog_slots, shed at its start
+        self._frozen = False  # this loop called gc.freeze()
+        self._rate_check_at = math.inf  # when the rate check looks at the first second
+        self._rate_base = (0, 0, 0)  # (deadlines, skipped, steps) when the check began
+
+    @property
+    def pipeline(self) -> Pipeline:
+        return self.stepper.pipeline
+
+    @property
+    def settings(self) -> LoopSettings:
+        return self.stepper.settings
+
+    @property
+    def last_step(self) -> Step | None:
+        return self.stepper.last
+
+    @property
+    def last_result(self) -> StepResult | None:
+        step = self.stepper.last
+        return None if step is None else step.result
+
+    # -- control (signal handlers and tests) ----------------------------------------
+    def request_stop(self) -> None:
+        """Stop after the current slot (async-signal safe: sets a flag)."""
+        self._stop.set()
+
+    def request_reload(self) -> None:
+        """Re-read the config after the current slot (async-signal safe: sets a flag)."""
+        self._reload_requested = True
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def install_signal_handlers(self) -> None:
+        """SIGTERM/SIGINT -> request_stop, SIGHUP -> request_reload (main thread only)."""
+        signal.signal(signal.SIGTERM, lambda *_: self.request_stop())
+        signal.signal(signal.SIGINT, lambda *_: self.request_stop())
+        signal.signal(signal.SIGHUP, lambda *_: self.request_reload())
+
+    # -- the loop ---------------------------------------------------------------------
+    def run(self, duration: float | None = None) -> LoopStats:
+        """Run until stopped (or ``duration`` seconds of the clock); returns the statistics."""
+        rt.set_timer_slack()
+        self._freeze_gc(collect=True)
+        now_of = self.clock.now
+        stepper, stats, bus = self.stepper, self.stats, self.bus
+        start = now_of()
+        self.started_at = start
+        stepper.start(start)
+        end = math.inf if duration is None else start + duration
+        newest = [-math.inf]  # arrival time of the newest frame fed
+
+        def sink(msg: can.Message, t: float) -> None:
+            stats.frames_in += 1
+            newest[0] = t
+            step = stepper.feed(msg, t)
+            if step is not None:  # frame mode: this frame completed the cycle
+                self._emit(step, t, stepper.deadline)
+
+        next_status = start + self.settings.status_interval_s
+        self._start_rate_check(start)
+        self._record_log("start", self._describe(), start)
+        self.notifier.watchdog(start)
+        self.running.set()
+        cpu_mark = time.thread_time()
+        try:
+            while not self._stop.is_set() and stepper.deadline <= end + 1e-9:
+                deadline = stepper.deadline
+                # -- wait for the deadline, feeding frames as they arrive -------------
+                now = now_of()
+                while now < deadline:
+                    bus.wait(deadline, sink)
+                    now = now_of()
+                lateness = now - deadline
+                stats.lateness_s.append(lateness)
+                if lateness > stats.max_lateness_s:
+                    stats.max_lateness_s = lateness
+                if lateness > self.settings.late_s:
+                    stats.late_cycles += 1
+                    stats.incidents.append(Incident("late", deadline, now))
+                step = stepper.close(now)
+                if step is not None:
+                    self._emit(step, newest[0], deadline + self.settings.period_s)
+                # -- housekeeping: after the step, before the next slot ---------------
+                self._housekeeping(now)
+                if bus.stats.backlog_slots != self._backlog_mark:
+                    self._backlog_mark = bus.stats.backlog_slots
+                    self._shed(now, sink)
+                elif self._overload_since is not None and now - self._overload_last > 1.0:
+                    self._overload_over(now)
+                if now >= next_status:
+                    next_status = now + self.settings.status_interval_s
+                    self.notifier.status(self.status_text())
+                if self.after_slot is not None:
+                    self.after_slot(self)
+                done = now_of()
+                cpu_now = time.thread_time()
+                stats.cpu_s.append(cpu_now - cpu_mark)
+                cpu_mark = cpu_now
+                following = stepper.deadline + self.settings.period_s
+                missed = stepper.advance(min(done, end))  # deadlines after the end never fell due
+                if missed:  # overrun: the deadlines passed are skipped, counted
+                    stats.overruns += 1
+                    stats.incidents.append(Incident("overrun", following, done))
+                    log.debug(
+                        "overrun in slot %d: work ended %.3f ms past the deadline, %d skipped",
+                        stepper.slot - missed - 1,
+                        self.clock.real_seconds(done - following) * 1e3,
+                        missed,
+                    )
+                if done >= self._rate_check_at:
+                    self._check_rate(done)
+        finally:
+            self.running.clear()
+            if self._frozen:
+                gc.unfreeze()
+                self._frozen = False
+            if self._overload_since is not None:  # stopped in an overload: say how it went
+                self._overload_over(now_of())
+            self._record_log("stop", self.summary_text(), now_of())
+        return stats
+
+    def _shed(self, now: float, sink: Callable[[can.Message, float], None]) -> None:
+        """The slot stepped with frames still queued: drop those that are stale.
+
+        A frame that waited longer than a period is older than a newer sample of
+        the same sensor behind it: dropped undecoded, within a quarter of a period
+        after the step, so that the next slot starts on fresh frames and still has
+        its time to decode them. Frames that merely arrived at the deadline are
+        kept (the first one is fed, the rest wait for the next slot). Shedding
+        starts an overload: one warning and one ``overload`` entry, then one
+        ``overload_end`` with its counts once a second has passed without any.
+        """
+        bus = self.bus
+        period = self.settings.period_s
+        shed = bus.shed(now + period / 4, self.clock.real_seconds(period), sink)
+        if not shed:
+            return
+        self._overload_last = now
+        if self._overload_since is None:
+            self._overload_since = now
+            self._overload_marks = (bus.stats.backlog_slots - 1, bus.stats.shed - shed)
+            text = (
+                f"{bus.name}: more input than a cycle can decode; voting on time on the "
+                "newest frames, shedding the stale ones"
+            )
+            log.warning("%s", text)
+            self._record_log("overload", text, now)
+
+    def _overload_over(self, now: float) -> None:
+        assert self._overload_since is not None
+        b = self.bus.stats
+        cycles, shed = b.backlog_slots - self._overload_marks[0], b.shed - self._overload_marks[1]
+        lasted = self.clock.real_seconds(now - self._overload_since)
+        text = (
+            f"{self.bus.name}: overload over after {lasted:.1f} s: "
+            f"{cycles} cycles with a backlog, {shed} frames shed"
+        )
+        log.info("%s", text)
+        self._record_log("overload_end", text, now)
+        self._overload_since = None
+
+    def _emit(self, step: Step, newest_in: float, budget_end: float) -> None:
+        """A step's sends and events: outputs first, then the status frame, the record."""
+        bus, stats = self.bus, self.stats
+        for msg in step.result.frames:
+            if bus.send(msg, budget_end):
+                stats.frames_out += 1
+        if newest_in > self._latency_mark:  # newest input frame -> last output frame sent
+            stats.latency_s.append(self.clock.now() - newest_in)
+            self._latency_mark = newest_in
+        if step.status_due:
+            for frame in self.stepper.status_frames(self.counters()):
+                if bus.send(frame, budget_end):
+                    stats.status_frames += 1
+        events = step.result.events
+        if events:
+            stats.events += len(events)
+            if self.record is not None:
+                self.record.append(events)  # a queue: never waits
+
+    def _freeze_gc(self, collect: bool) -> None:
+        """``gc.freeze()`` if the settings ask for it (see the module docstring)."""
+        if self.settings.freeze_gc:
+            if collect:
+                gc.collect()
+            gc.freeze()
+            self._frozen = True
+
+    def _housekeeping(self, now: float) -> None:
+        self.notifier.watchdog(now)
+        if not self.bus.connected:
+            if self._was_connected:
+                self._was_connected = False
+                self._record_log("bus_lost", f"{self.bus.name}: interface lost, reconnecting", now)
+            if self.bus.maybe_reconnect(now):
+                self.bus.set_filters(self.pipeline.can_filters())
+        if self.bus.connected and not self._was_connected:
+            self._was_connected = True
+            self._record_log("bus_restored", f"{self.bus.name}: reconnected", now)
+        if self._reload_requested and self._reload_thread is None:
+            self._reload_requested = False
+            self._start_reload()
+        if self._reload_thread is not None and not self._reload_thread.is_alive():
+            self._reload_thread = None
+            self._finish_reload(now)
+
+    # -- the rate check -------------------------------------------------------------------
+    def _start_rate_check(self, now: float) -> None:
+        s = self.stats
+        self._rate_base = (s.slots + s.missed_deadlines, s.missed_deadlines, s.steps)
+        self._rate_check_at = now + RATE_CHECK_S
+
+    def _check_rate(self, now: float) -> None:
+        """Once, a second after start (or a reload): a rate the machine cannot hold."""
+        self._rate_check_at = math.inf
+        s = self.stats
+        deadlines0, skipped0, steps0 = self._rate_base
+        deadlines = s.slots + s.missed_deadlines - deadlines0
+        skipped = s.missed_deadlines - skipped0
+        if deadlines <= 0 or skipped <= RATE_SKIPPED_FRACTION * deadlines:
+            return
+        rate = self.settings.rate_hz
+        held = (s.steps - steps0) / RATE_CHECK_S
+        speed = self.clock.speed
+        at = "" if speed == 1.0 else f" at {speed:g}x real time"
+        text = (
+            f"rate_hz {rate:g}{at} is more than this machine holds: in the first second "
+            f"{skipped} of {deadlines} deadlines were skipped, about {held:.0f} steps a second"
+        )
+        log.warning("%s", text)
+        self._record_log("warning", text, now)
+
+    # -- reload -------------------------------------------------------------------------
+    def _start_reload(self) -> None:
+        if self.reloader is None:
+            log.warning("reload requested, but this loop has no config file to reload")
+            return
+        self.notifier.reloading()
+        reloader = self.reloader
+
+        def work() -> None:
+            rt.normal_scheduling()
+            try:
+                self._reload_result = reloader()
+            except QuadvoteError as exc:
+                self._reload_error = str(exc)
+            except Exception as exc:  # a bug must not end the running gateway
+                self._reload_error = f"{type(exc).__name__}: {exc}"
+
+        self._reload_result, self._reload_error = None, None
+        # the parser holds the GIL; hand it back to the loop often while it runs
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._switch_interval, RELOAD_SWITCH_INTERVAL_S))
+        # and no garbage collection meanwhile: the parse allocates enough to set one
+        # off, and a collection holds the GIL for its whole length (a gap in the output
+        # frames on a slow CPU: docs/benchmarks.md); the loop's own
+        # garbage is freed by reference counts, and the swap freezes what survives
+        self._gc_enabled = gc.isenabled()
+        gc.disable()
+        self._reload_thread = threading.Thread(target=work, name="quadvote-reload", daemon=True)
+        self._reload_thread.start()
+
+    def _finish_reload(self, now: float) -> None:
+        """Swap in the new pipeline right after a step (loop thread), or reject it."""
+        new, error = self._reload_result, self._reload_error
+        self._reload_result = self._reload_error = None
+        sys.setswitchinterval(self._switch_interval)
+        if self._gc_enabled:
+            gc.enable()
+        if new is None:
+            self.stats.reload_errors += 1
+            text = error or "reload failed"
+            log.error("reload rejected, keeping the running config: %s", text)
+            self._record_log("reload_rejected", text, now)
+            self.notifier.ready(self.status_text())
+            return
+        old_rate = self.settings.rate_hz
+        swapped = self.stepper.swap(new.pipeline, new.settings)
+        self._freeze_gc(collect=False)  # the new pipeline joins the permanent generation
+        self.bus.set_filters(self.pipeline.can_filters())
+        self.stats.reloads += 1
+        if self.settings.rate_hz != old_rate:
+            self._start_rate_check(now)
+        names = self.pipeline.names
+        detail = f"{new.source or 'config'}: {len(names)} variables, state kept for " + (
+            "all" if not swapped.fresh else f"{len(swapped.kept)} (new: {', '.join(swapped.fresh)})"
+        )
+        log.info("reloaded %s", detail)
+        self._record_log("reload", detail, now)
+        self.notifier.ready(self.status_text())
+
+    # -- reporting ------------------------------------------------------------------------
+    def counters(self) -> dict[str, int]:
+        """Loop, bus and record counters for the status frame (names of config.STATUS_ROLES)."""
+        b = self.bus.stats
+        c = self.stepper.counters()
+        error_frames = self.pipeline.stats.error_frames
+        c.update(
+            tx_errors=b.enobufs + b.send_timeouts + b.send_dropped,
+            bus_errors=error_frames + b.recv_errors,  # error frames, not outages
+            disconnects=b.disconnects,
+            frames_shed=b.shed,
+            backlog_cycles=b.backlog_slots,
+        )
+        c.update({f"bus_{k}": v for k, v in b.as_dict().items()})
+        if self.record is not None:
+            w = self.record.stats
+            c.update(record_dropped=w.dropped, record_errors=w.errors)
+        return c
+
+    def status_text(self) -> str:
+        """One line for systemd's STATUS= and the log."""
+        s = self.stats
+        text = (
+            f"{s.steps} cycles, {s.overruns} overruns, {s.missed_deadlines} skipped deadlines, "
+            f"{s.late_cycles} late, max lateness {s.max_lateness_s * 1e3:.2f} ms"
+        )
+        if not self.bus.connected:
+            text += ", bus down"
+        if self.record is not None and (self.record.stats.dropped or self.record.stats.errors):
+            w = self.record.stats
+            text += f", record: {w.dropped} entries dropped, {w.errors} lost to errors"
+        return text
+
+    def summary_text(self, now: float | None = None) -> str:
+        """The stop summary: the status line, the longest gap between two steps and the
+        time each variable spent at quality below 4."""
+        s = self.stats
+        below = self.stepper.quality_below_4_s(now)
+        low = [f"{name} {secs:.2f} s" for name, secs in below.items() if secs > 0]
+        shown = ", ".join(low[:6]) + (f" and {len(low) - 6} more" if len(low) > 6 else "")
+        return (
+            f"{self.status_text()}, longest gap between steps {s.longest_gap_s * 1e3:.1f} ms; "
+            f"quality below 4: {shown or 'never'}"
+        )
+
+    def _describe(self) -> str:
+        return (
+            f"{self.bus.name}, {self.settings.rate_hz:g} Hz, {self.settings.mode} mode, "
+            f"{len(self.pipeline.names)} variables"
+        )
+
+    def _record_log(self, kind: str, detail: str, t: float) -> None:
+        if self.record is not None:
+            self.record.log(kind, detail, t)  # a queue: never waits
