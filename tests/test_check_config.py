@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 from kit import BENCH16_YAML, BENCH_DBC, BENCH_YAML, bench_dict, write_config
 
-from gateway.canbus.dbc import check, load_config_dbc, load_dbc, require_valid
+from gateway.canbus.check import check, require_valid
+from gateway.canbus.dbc import load_config_dbc, load_dbc
 from gateway.cli import main
 from gateway.errors import DbcError
 from gateway.files.config import load_config

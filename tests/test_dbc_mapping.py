@@ -22,8 +22,9 @@ import pytest
 import yaml
 from kit import ROOT, write_config
 
+from gateway.canbus.check import check, describe_lanes
 from gateway.canbus.codec import InputEncoder
-from gateway.canbus.dbc import check, describe_lanes, load_config_dbc, load_dbc
+from gateway.canbus.dbc import load_config_dbc, load_dbc
 from gateway.cli import main
 from gateway.daemon.builder import build
 from gateway.errors import DbcError

@@ -11,7 +11,8 @@ import yaml
 from kit import BENCH_DBC, BENCH_YAML, ROOT, bench_dict, write_config
 
 from gateway.canbus import dbcgen
-from gateway.canbus.dbc import check, load_config_dbc, load_dbc, load_dbcs
+from gateway.canbus.check import check
+from gateway.canbus.dbc import load_config_dbc, load_dbc, load_dbcs
 from gateway.cli import main
 from gateway.errors import DbcError
 from gateway.files.config import load_config

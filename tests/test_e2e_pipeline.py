@@ -16,8 +16,9 @@ import e2e
 import pytest
 from kit import BENCH_YAML, ROOT, bench_dict, write_config
 
+from gateway.canbus.check import check
 from gateway.canbus.codec import InputEncoder
-from gateway.canbus.dbc import check, load_config_dbc
+from gateway.canbus.dbc import load_config_dbc
 from gateway.core.pipeline import Pipeline
 from gateway.errors import ConfigError
 from gateway.files.config import load_config

@@ -16,7 +16,8 @@ import pytest
 from kit import VirtualGateway, bench_dict, write_config
 from test_e2e_pipeline import E2E_DBC, GOOD, Sensor, e2e_config, lane_frames
 
-from gateway.canbus.dbc import check, load_config_dbc
+from gateway.canbus.check import check
+from gateway.canbus.dbc import load_config_dbc
 from gateway.cli import main
 from gateway.errors import ConfigError
 from gateway.files.config import load_config

@@ -12,7 +12,8 @@ from typing import Any
 import pytest
 from kit import bench_dict, write_config
 
-from gateway.canbus.dbc import check, load_config_dbc
+from gateway.canbus.check import check
+from gateway.canbus.dbc import load_config_dbc
 from gateway.cli import main
 from gateway.core.reset import Condition, ResetGate, ResetPolicy
 from gateway.errors import ConfigError

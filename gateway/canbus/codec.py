@@ -32,7 +32,6 @@ from cantools.database.can import Database, Message, Signal
 from gateway.canbus import _fastpath
 from gateway.canbus._fastpath import PackPlan, VectorPacker
 from gateway.canbus.dbc import (
-    e2e_profile,
     find_signal,
     is_integer_signal,
     mux_chain,
@@ -41,6 +40,7 @@ from gateway.canbus.dbc import (
     strict_objections_of,
 )
 from gateway.canbus.e2e import E2EProtector
+from gateway.canbus.e2e_profile import e2e_profile
 from gateway.errors import InputError
 from gateway.files.config import (
     WRAPPING_STATUS,

@@ -67,7 +67,8 @@ def _check_params(path: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gateway.canbus.dbc import check, describe_lanes, format_id, load_config_dbc
+    from gateway.canbus.check import check, describe_lanes
+    from gateway.canbus.dbc import format_id, load_config_dbc
     from gateway.files.config import load_config
     from gateway.files.yamlfile import read_yaml
 

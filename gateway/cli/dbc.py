@@ -45,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _written_by_us(path: Path) -> bool:
-    from gateway.canbus.dbcgen import MARK
+    from gateway.canbus.dbctext import MARK
 
     try:
         head = path.read_text(encoding="utf-8", errors="replace")[:4000]
@@ -55,8 +55,9 @@ def _written_by_us(path: Path) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gateway.canbus import dbcgen
-    from gateway.canbus.dbc import check, load_dbcs
+    from gateway.canbus import dbcgen, dbctext
+    from gateway.canbus.check import check
+    from gateway.canbus.dbc import load_dbcs
     from gateway.files.config import load_config
     from gateway.files.logs.write import check_target, write_text
 
@@ -80,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
             f"{config.source}: nothing to generate: every output, status and Reset message is "
             f"already in {', '.join(p.name for p in inputs)}"
         )
-    text = dbcgen.render_own(config, messages, out.stem)
+    text = dbctext.render_own(config, messages, out.stem)
     # the generated file with the inputs must pass check-config before it is written
     with tempfile.TemporaryDirectory() as tmp:
         probe = Path(tmp) / out.name
@@ -94,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     write_text(out, text)
     print(f"wrote {out}: {len(messages)} message(s)", file=sys.stderr)
     for m in messages:
-        print(f"  {dbcgen.summary(m)}", file=sys.stderr)
+        print(f"  {dbctext.summary(m)}", file=sys.stderr)
     if out.resolve() not in {p.resolve() for p in config.dbc_files}:
         base = Path(config.source).resolve().parent
         listed = ", ".join(os.path.relpath(p.resolve(), base) for p in (*config.dbc_files, out))

@@ -50,8 +50,10 @@ from can.typechecking import CanFilter
 from cantools.database.can import Database
 
 from gateway.canbus import codec
-from gateway.canbus.dbc import e2e_profile, find_message, frame_key, require_valid, uses_e2e
+from gateway.canbus.check import require_valid
+from gateway.canbus.dbc import find_message, frame_key
 from gateway.canbus.e2e import REASONS, E2EChecker, E2EProtector, Reason
+from gateway.canbus.e2e_profile import e2e_profile, uses_e2e
 from gateway.core.reset import LocalAnswer, ResetDecision, ResetGate
 from gateway.errors import ConfigError
 from gateway.files.config import E2EConfig, GatewayConfig

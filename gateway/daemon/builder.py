@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING
 from cantools.database.can import Database
 
 from gateway.canbus.bus import GatewayBus
+from gateway.canbus.check import load_checked
 from gateway.canbus.clock import MONOTONIC, Clock
-from gateway.canbus.dbc import load_checked
 from gateway.core.pipeline import Pipeline
 from gateway.core.reset import ResetInbox
 from gateway.core.stepper import LoopSettings, Stepper

@@ -41,7 +41,7 @@ def test_the_parameter_copies_are_the_bench_ones_at_10_hz() -> None:
 
 
 def test_the_copy_is_a_valid_config() -> None:
-    from gateway.canbus.dbc import load_checked
+    from gateway.canbus.check import load_checked
     from gateway.files.config import load_config
 
     config = load_config(HERE / "bench5.yaml")

@@ -91,7 +91,7 @@ def config_vm(tmp: Path, name: str = "gw.yaml", **edits: Any) -> Path:
 
 def load_vm(path: Path | None = None) -> tuple[Any, Any]:
     """(GatewayConfig, cantools Database) of the 5 Hz config."""
-    from gateway.canbus.dbc import load_checked
+    from gateway.canbus.check import load_checked
     from gateway.files.config import load_config
 
     config = load_config(path or CONFIG_VM)

@@ -1,0 +1,185 @@
+"""DBC text: the message definitions quadvote generates, and the DBC file that holds them.
+
+:mod:`gateway.canbus.dbcgen` decides which messages a config needs and lays out
+their signals; this module holds what a definition is (:class:`MessageDef`,
+:class:`SignalDef`) and writes definitions as a DBC file (Vector's layout:
+the new-symbols list, ``BO_``/``SG_``, comments, ``GenMsgCycleTime`` and
+``GenMsgSendType``, value tables). ``dbc/generate.py`` writes the bench's sensor
+frames with it too, so the bench DBC and ``quadvote dbc``'s output are written one way.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from gateway.files.config import GatewayConfig
+
+NO_NODE = "Vector__XXX"
+
+
+@dataclass(frozen=True)
+class SignalDef:
+    name: str
+    start: int
+    length: int
+    signed: bool
+    scale: float
+    offset: float
+    minimum: float
+    maximum: float
+    unit: str
+    receivers: tuple[str, ...]
+    comment: str
+    choices: tuple[tuple[int, str], ...] = ()
+    mux: str = ""  # "M": the multiplexer; "m3": present when the multiplexer is 3
+
+
+@dataclass(frozen=True)
+class MessageDef:
+    name: str
+    frame_id: int
+    length: int
+    sender: str
+    signals: tuple[SignalDef, ...]
+    comment: str
+    cycle_ms: int | None  # GenMsgCycleTime; None: sent on event (GenMsgSendType Event)
+    note: str = ""  # what the summary line adds (the value format of an output)
+
+    @property
+    def extended(self) -> bool:
+        return self.frame_id > 0x7FF
+
+
+def num(x: float) -> str:
+    """A number as the DBC text shows it (``%g``; ``repr`` below 1e-3, which %g would round)."""
+    return f"{x:g}" if abs(x) >= 1e-3 or x == 0 else repr(x)
+
+
+#: the DBC's new-symbols list, as Vector's editor writes it
+_NEW_SYMBOLS = (
+    "NS_DESC_",
+    "CM_",
+    "BA_DEF_",
+    "BA_",
+    "VAL_",
+    "CAT_DEF_",
+    "CAT_",
+    "FILTER",
+    "BA_DEF_DEF_",
+    "EV_DATA_",
+    "ENVVAR_DATA_",
+    "SGTYPE_",
+    "SGTYPE_VAL_",
+    "BA_DEF_SGTYPE_",
+    "BA_SGTYPE_",
+    "SIG_TYPE_REF_",
+    "VAL_TABLE_",
+    "SIG_GROUP_",
+    "SIG_VALTYPE_",
+    "SIGTYPE_VALTYPE_",
+    "BO_TX_BU_",
+    "BA_DEF_REL_",
+    "BA_REL_",
+    "BA_DEF_DEF_REL_",
+    "BU_SG_REL_",
+    "BU_EV_REL_",
+    "BU_BO_REL_",
+    "SG_MUL_VAL_",
+)
+
+
+def _dbc_id(m: MessageDef) -> int:
+    return m.frame_id | 0x80000000 if m.extended else m.frame_id
+
+
+def _sg(s: SignalDef) -> str:
+    sign = "-" if s.signed else "+"
+    mux = f" {s.mux}" if s.mux else ""
+    return (
+        f" SG_ {s.name}{mux} : {s.start}|{s.length}@1{sign} ({num(s.scale)},{num(s.offset)}) "
+        f'[{num(s.minimum)}|{num(s.maximum)}] "{s.unit}" {",".join(s.receivers)}'
+    )
+
+
+def render(
+    messages: Sequence[MessageDef],
+    *,
+    db_name: str,
+    comment: str,
+    nodes: Sequence[tuple[str, str]] = (),
+) -> str:
+    """The DBC text of ``messages``; ``nodes``: (name, comment) of every node, in order."""
+    node_names = [n for n, _ in nodes]
+    for m in messages:
+        for name in (m.sender, *(r for s in m.signals for r in s.receivers)):
+            if name != NO_NODE and name not in node_names:
+                node_names.append(name)
+    bo, cm, ba, val = [], [f'CM_ "{comment}";'], [], []
+    cm += [f'CM_ BU_ {name} "{text}";' for name, text in nodes if text]
+    for m in messages:
+        fid = _dbc_id(m)
+        bo.append(f"BO_ {fid} {m.name}: {m.length} {m.sender}\n" + "\n".join(map(_sg, m.signals)))
+        cm.append(f'CM_ BO_ {fid} "{m.comment}";')
+        cm += [f'CM_ SG_ {fid} {s.name} "{s.comment}";' for s in m.signals if s.comment]
+        if m.cycle_ms is None:
+            ba.append(f'BA_ "GenMsgSendType" BO_ {fid} 1;')
+        else:
+            ba.append(f'BA_ "GenMsgCycleTime" BO_ {fid} {m.cycle_ms};')
+        for s in m.signals:
+            if s.choices:
+                pairs = " ".join(f'{raw} "{text}"' for raw, text in s.choices)
+                val.append(f"VAL_ {fid} {s.name} {pairs} ;")
+    header = [
+        'VERSION "1.0"',
+        "",
+        "NS_ :",
+        *[f"\t{x}" for x in _NEW_SYMBOLS],
+        "",
+        "BS_:",
+        "",
+        "BU_: " + " ".join(node_names),
+        "",
+    ]
+    defs = [
+        'BA_DEF_ "DBName" STRING ;',
+        'BA_DEF_ "BusType" STRING ;',
+        'BA_DEF_ BO_ "GenMsgCycleTime" INT 0 65535;',
+        'BA_DEF_ BO_ "GenMsgSendType" ENUM "Cyclic","Event";',
+        'BA_DEF_DEF_ "DBName" "";',
+        'BA_DEF_DEF_ "BusType" "CAN";',
+        'BA_DEF_DEF_ "GenMsgCycleTime" 0;',
+        'BA_DEF_DEF_ "GenMsgSendType" "Cyclic";',
+        f'BA_ "DBName" "{db_name}";',
+        'BA_ "BusType" "CAN";',
+    ]
+    parts = ["\n".join(header), "\n\n".join(bo), "", "\n".join(cm), "\n".join(defs + ba)]
+    parts += ["\n".join(val), ""]
+    return "\n".join(parts)
+
+
+#: the first words of every DBC ``quadvote dbc`` writes (how it knows it may overwrite one)
+MARK = "Generated by quadvote dbc"
+
+
+def render_own(config: GatewayConfig, messages: Sequence[MessageDef], out_stem: str) -> str:
+    """The DBC ``quadvote dbc`` writes for ``config``'s own ``messages`` into ``out_stem``.dbc
+    (``dbc/generate.py`` writes the bench's E2E additions with it too)."""
+    name = re.sub(r"[^A-Za-z0-9_]", "_", out_stem) or "quadvote"
+    return render(
+        messages,
+        db_name=name,
+        comment=f"{MARK} from {Path(config.source).name}: the output, status and Reset frames "
+        f"of {len(config.variables)} voted variable(s).",
+        nodes=[("QUADVOTE", "The quadvote gateway: votes the four lanes of each variable.")],
+    )
+
+
+def summary(m: MessageDef) -> str:
+    """One line on a generated message: its id, length and what it carries."""
+    ext = "x" if m.extended else ""
+    note = f"; {m.note}" if m.note else ""
+    size = f"{m.length} byte{'s' * (m.length != 1)}, {len(m.signals)} signal"
+    return f"{m.name} 0x{m.frame_id:03X}{ext} ({size}{'s' * (len(m.signals) != 1)}{note})"
