@@ -11,7 +11,8 @@ from kit import BENCH_YAML, valid_at
 
 from gateway.canbus.codec import InputEncoder
 from gateway.canbus.dbc import load_config_dbc
-from gateway.core.pipeline import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, FaultEvent, Pipeline
+from gateway.core.pipeline import FaultEvent, Pipeline
+from gateway.core.routes import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED
 from gateway.files.config import load_config
 from gateway.voter import VoterBank
 

@@ -8,7 +8,7 @@ import dataclasses
 from kit.paths import ROOT
 
 from gateway.canbus import codec
-from gateway.core.pipeline import LANE_EVENTS, VARIABLE_EVENTS
+from gateway.core.events import LANE_EVENTS, VARIABLE_EVENTS
 from gateway.files.config import load_config
 from gateway.files.csvio import OUTPUT_COLUMNS
 from gateway.voter import VoterOutput

@@ -7,20 +7,22 @@ is always the caller's clock (monotonic live, the log's time in replay), never
 ``msg.timestamp``: on socketcan that is the kernel's wall-clock receive time,
 which cannot be compared with a monotonic clock.
 
-Per frame: one dict lookup by (id, id type), the decode of the signals the frame
-feeds (:func:`gateway.canbus.codec.values_decoder`) and their writes into the sample
-table by lane index; the route of every input id is built once here. Nothing
-the bus delivers can raise out of :meth:`feed`: bad frames are counted in
-:class:`PipelineStats` and leave the sensor's previous sample in place (it then
-ages into its timeout, i.e. a missing sample).
+The path, one module a stage:
 
-Sensor timeout: at ``step(t)`` a lane whose newest accepted frame is older than
-its ``timeout_s`` (``t - t_last > timeout_s``), or that never sent one, has
-input validity 0 for the cycle. A validity carried by a message of its own (or by
-another multiplexer page) ages on its own: older than the lane's ``timeout_s``,
-it counts as 0. A lane without a validity signal is valid whenever its value is
-fresh. In a multiplexed message a signal is taken from the frames whose
-multiplexer selects it; the others leave it as it was.
+- frames in: :mod:`gateway.core.routes` works out once what each input id feeds;
+  per frame :meth:`Pipeline.feed` does one dict lookup by (id, id type), the decode
+  of the signals the frame feeds (:func:`gateway.canbus.codec.values_decoder`) and
+  their writes by lane index. Nothing the bus delivers can raise out of it: bad
+  frames are counted in :class:`PipelineStats` (:mod:`gateway.core.stats`) and leave
+  the sensor's previous sample in place (it then ages into its timeout, i.e. a
+  missing sample). In a multiplexed message a signal is taken from the frames
+  whose multiplexer selects it; the others leave it as it was.
+- samples: :class:`gateway.core.samples.SampleTable`, the newest sample of every
+  lane, its timeout and frame-triggered mode's ``ready``;
+- one bank step on :meth:`Pipeline.inputs`;
+- outputs: the fault events of the step (:mod:`gateway.core.events`);
+- frames out: the output frames (:class:`gateway.canbus.codec.OutputEncoder`, E2E
+  protected where the config says so) and the status frames.
 
 Reset: a Reset source's frames go through :class:`gateway.core.reset.ResetGate`
 (edges, rate limit, inhibit conditions): an accepted Reset sets Reset for the
@@ -28,20 +30,13 @@ next step of the variables it is a source of, and every decision becomes a
 ``reset`` event at that step, ``applied`` or ``refused``, its detail the
 source and the reason. The local source (``quadvote reset``) is decided by
 :meth:`Pipeline.local_reset` at a step, by the same gate, and applied in it.
-
-Fault events: each step's :class:`VoterOutput` is compared with the previous
-one (the first with the power-on state: all valid, no fault) and every change
-becomes a :class:`FaultEvent`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-from array import array
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, fields
-from operator import attrgetter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import can
@@ -50,65 +45,24 @@ from can.typechecking import CanFilter
 from cantools.database.can import Database
 
 from gateway.canbus import codec
-from gateway.canbus.dbc import e2e_profile, find_message, frame_key, require_valid, uses_e2e
-from gateway.canbus.e2e import REASONS, E2EChecker, E2EProtector, Reason
+from gateway.canbus.dbc import find_message, require_valid, uses_e2e
+from gateway.canbus.e2e import REASONS, Reason
+from gateway.core.events import FaultDiff, FaultEvent, e2e_events
 from gateway.core.reset import LocalAnswer, ResetDecision, ResetGate
+from gateway.core.routes import (
+    CAN_ERR_BUSOFF,
+    CAN_ERR_RESTARTED,
+    build_protectors,
+    build_routes,
+)
+from gateway.core.samples import SampleTable
+from gateway.core.stats import PipelineStats, status_values
 from gateway.errors import ConfigError
-from gateway.files.config import E2EConfig, GatewayConfig
-from gateway.voter.roles import EVENT_ROLES, VALIDITY_EVENTS
+from gateway.files.config import GatewayConfig
 
-#: linux/can/error.h: error class bits in the arbitration id of an error frame
-CAN_ERR_BUSOFF = 0x00000040
-CAN_ERR_RESTARTED = 0x00000100
-
-#: the roles whose changes are fault events (the VoterOutput attribute is the event kind):
-#: those of each lane, then those of a variable, in the order of the role table
-LANE_EVENTS = tuple(r for r in EVENT_ROLES if r.lanes)
-VARIABLE_EVENTS = tuple(r for r in EVENT_ROLES if not r.lanes)
-
-
-@dataclass(frozen=True)
-class FaultEvent:
-    """A fault declared or cleared, a validity lost or restored, or a Reset applied."""
-
-    t: float  # the caller's clock at the step
-    variable: str
-    signal: int | None  # 1..4, None for per-variable kinds
-    kind: str  # a role with events (valid, miscompare, ... split_confirmed), or reset
-    state: str  # the role's event states (declared/cleared, lost/restored); applied or
-    #             refused for reset
-    detail: str = ""  # reset: the source, and the reason of a refusal
-
-
-@dataclass
-class PipelineStats:
-    """Counters since start (never reset by the pipeline; the status frame reports them)."""
-
-    frames: int = 0  # every frame fed
-    accepted: int = 0  # decoded into a sample or a Reset
-    unknown_id: int = 0
-    bad_length: int = 0
-    undecodable: int = 0
-    remote: int = 0
-    error_frames: int = 0
-    bus_off: int = 0  # bus-off reports seen
-    restarted: int = 0  # controller restarts after bus-off seen
-    steps: int = 0
-    timeouts: int = 0  # lane-cycles voted as input validity 0 because of a timeout
-    resets: int = 0  # steps with Reset applied to at least one variable
-    resets_refused: int = (
-        0  # Reset requests refused by the policy (gateway.core.reset), all of them
-    )
-    e2e_failures: int = 0  # frames of E2E-protected inputs that failed their check
-    out_of_range_encode: int = 0  # output values clamped into their signal (or NaN replaced)
-
-    @property
-    def rejected(self) -> int:
-        """Frames of ours that could not be used: wrong length, undecodable, remote."""
-        return self.bad_length + self.undecodable + self.remote
-
-    def as_dict(self) -> dict[str, int]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+#: the pipeline's contract (docs/architecture.md); FaultEvent and PipelineStats live
+#: with the events and the counters
+__all__ = ["BankInputs", "FaultEvent", "Pipeline", "PipelineStats", "StepResult"]
 
 
 class BankInputs(NamedTuple):
@@ -127,27 +81,7 @@ class StepResult:
     reset: np.ndarray  # (V,) bool: Reset applied this step
 
 
-@dataclass(frozen=True)
-class _Route:
-    """What one input frame id feeds. ``decode`` turns a payload into the values of the
-    signals in ``fields`` (None for one a multiplexed frame does not carry); the rest
-    refers to those by their index in ``fields``, and to lanes by ``4 * variable + lane``
-    (the flat index of the sample table)."""
-
-    message: Any  # cantools Message
-    length: int
-    fields: tuple[str, ...]  # the signals decoded
-    decode: Callable[[bytes | bytearray], Sequence[Any]]  # payload -> values of ``fields``
-    fast: bool  # decode is the fast path (gateway.canbus._fastpath.signal_unpacker)
-    values: tuple[tuple[int, int], ...]  # (lane, field of its value)
-    validities: tuple[tuple[int, int, frozenset[int]], ...]  # (lane, field, valid raws)
-    resets: tuple[tuple[str, int, tuple[int, ...]], ...]  # (signal, field, variables)
-    conditions: tuple[tuple[int, int], ...] = ()  # (field, reset_policy.allow_when index)
-    e2e: E2EChecker | None = None  # the frame's E2E check (one sender: one checker)
-    e2e_counter: int | None = None  # profile 0: the field of the alive counter
-
-
-class Pipeline:
+class Pipeline(SampleTable):
     """Decode -> sample table -> one bank step -> encode, plus timeouts and fault events."""
 
     def __init__(self, config: GatewayConfig, db: Database, bank: Any | None = None) -> None:
@@ -166,44 +100,7 @@ class Pipeline:
         self.bank = bank
         self.stats = PipelineStats()
         self.names = tuple(v.name for v in config.variables)
-
-        # sample table: newest accepted sample of each lane; each (n, 4) array is a view
-        # of a flat array.array that feed() writes by lane index 4 * variable + lane (an
-        # item write costs half of a numpy one; the step reads the arrays, no copy between)
-        self._values_buf = array("d", [math.nan] * (4 * n))
-        self._validity_buf = array("B", bytes(4 * n))
-        self._t_last_buf = array("d", [-math.inf] * (4 * n))
-        self._t_valid_buf = array("d", [-math.inf] * (4 * n))
-        self._fresh_buf = array("B", bytes(4 * n))
-        self.values = np.frombuffer(self._values_buf, dtype=np.float64).reshape(n, 4)
-        self.validity = np.frombuffer(self._validity_buf, dtype=np.bool_).reshape(n, 4)
-        self.t_last = np.frombuffer(self._t_last_buf, dtype=np.float64).reshape(n, 4)
-        self.t_valid = np.frombuffer(self._t_valid_buf, dtype=np.float64).reshape(n, 4)
-        self.fresh = np.frombuffer(self._fresh_buf, dtype=np.bool_).reshape(n, 4)
-        # the newest decoded validity of each lane; +inf (never stale) for a lane that
-        # has no validity signal, which then counts as valid whenever its value is fresh
-        no_validity = np.array(
-            [[s.validity is None for s in v.sensors] for v in config.variables], dtype=bool
-        ).reshape(n, 4)
-        self.t_valid[no_validity] = np.inf
-        self.validity[no_validity] = True
-        self.timeout = np.array([[s.timeout_s for s in v.sensors] for v in config.variables])
-        self._n_fresh = 0
-        self._n_lanes = 4 * n
-        # ready()'s bookkeeping, made at its first look after a step: until when each lane
-        # is expected, the lanes no longer expected at the step, how many lanes are fresh
-        # or no longer expected, and when the first lane still expected stops being so
-        self._t_start = -math.inf  # lanes never heard are expected until then + timeout
-        self._t_step = -math.inf
-        self._expiry = np.full((n, 4), -math.inf)
-        self._dead: np.ndarray | None = None
-        self._n_dead = 0
-        self._dead_list: list[bool] = []  # _dead flat, for feed()
-        self._n_covered = 0
-        self._alive_until = math.inf
-        self._exact = False  # _alive_until is the earliest expiry, not a bound below it
-        self._none_dead = np.zeros((n, 4), dtype=bool)
-        self._timeout_min = float(self.timeout.min())
+        super().__init__(config)  # the sample table
         self._reset_next = np.zeros(n, dtype=bool)
         self.reset_gate = ResetGate(config.reset_policy, n, require_e2e=uses_e2e(config))
         # E2E: per lane, the newest frame's verdict (a Reason), the verdict at the last
@@ -217,8 +114,8 @@ class Pipeline:
         self.bus_off = False  # the controller reported bus-off and has not recovered
         self._bus_off_seen = False  # ... at some point since the last status frame
 
-        self._routes = self._build_routes()
-        self._protectors = self._build_protectors()
+        self._routes = build_routes(config, db)
+        self._protectors = build_protectors(config, db)
         self._routes_protected = any(r.e2e is not None and r.values for r in self._routes.values())
         self._outputs = codec.OutputEncoder(config, db)
         #: the heartbeat's and the health frame's encoders, those the config names
@@ -229,102 +126,17 @@ class Pipeline:
             if e2e_status is not None and find_message(db, e2e_status.message) is not None
             else None
         )
-        self._prev_all, self._prev = _initial_output(n)
-        self._cur_all = np.empty_like(self._prev_all)
-        self._cur_signals = self._cur_all[:, : 4 * len(LANE_EVENTS)]
+        self._faults = FaultDiff(self.names)
         self._last_output: Any = None
         #: the inputs the newest :meth:`step` voted
         self.last_inputs: BankInputs | None = None
 
     # -- construction ------------------------------------------------------------
-    def _build_routes(self) -> dict[int, _Route]:
-        values: dict[int, list[tuple[int, str]]] = {}
-        validities: dict[int, list[tuple[int, str, frozenset[int]]]] = {}
-        resets: dict[int, dict[str, list[int]]] = {}
-        conditions: dict[int, list[tuple[str, int]]] = {}
-        messages: dict[int, Any] = {}
-        protected: dict[int, E2EConfig] = {}
-
-        def route(name: str) -> int:
-            msg = self.db.get_message_by_name(name)
-            key = frame_key(msg.frame_id, msg.is_extended_frame)
-            messages[key] = msg
-            return key
-
-        for v, var in enumerate(self.config.variables):
-            for i, sensor in enumerate(var.sensors):
-                key = route(sensor.message)
-                values.setdefault(key, []).append((4 * v + i, sensor.value))
-                if sensor.e2e is not None:
-                    protected[key] = sensor.e2e
-                ref = sensor.validity
-                if ref is not None:
-                    ok = frozenset(sensor.valid_values)
-                    validities.setdefault(route(ref.message), []).append(
-                        (4 * v + i, ref.signal, ok)
-                    )
-            for r in var.reset:
-                key = route(r.message)
-                resets.setdefault(key, {}).setdefault(r.signal, []).append(v)
-                if r.e2e is not None:
-                    protected[key] = r.e2e
-        for c, cond in enumerate(self.config.reset_policy.allow_when):
-            conditions.setdefault(route(cond.message), []).append((cond.signal, c))
-        routes = {}
-        for key, msg in messages.items():
-            checker, counter = None, None
-            if key in protected:
-                spec = protected[key]
-                profile, problems = e2e_profile(spec, msg)
-                if profile is None:  # require_valid has refused it already
-                    raise ConfigError(f"{self.config.source}: {problems[0][0]}: {problems[0][1]}")
-                checker = E2EChecker(profile, msg.length)
-                counter = spec.counter if profile.profile == 0 else None
-            # every signal this id feeds, once each, in a fixed order
-            fields: dict[str, int] = {}
-            for name in (
-                *(name for _, name in values.get(key, ())),
-                *(name for _, name, _ok in validities.get(key, ())),
-                *(name for name, _ in conditions.get(key, ())),
-                *resets.get(key, {}),
-                *((counter,) if counter is not None else ()),
-            ):
-                fields.setdefault(name, len(fields))
-            decode, fast = codec.values_decoder(msg, tuple(fields))
-            routes[key] = _Route(
-                message=msg,
-                length=msg.length,
-                fields=tuple(fields),
-                decode=decode,
-                fast=fast,
-                values=tuple((j, fields[name]) for j, name in values.get(key, ())),
-                validities=tuple((j, fields[name], ok) for j, name, ok in validities.get(key, ())),
-                resets=tuple((s, fields[s], tuple(vs)) for s, vs in resets.get(key, {}).items()),
-                conditions=tuple((fields[name], c) for name, c in conditions.get(key, ())),
-                e2e=checker,
-                e2e_counter=fields[counter] if counter is not None else None,
-            )
-        return routes
-
     @property
     def decode_paths(self) -> dict[str, str]:
         """Input message name -> how its frames are decoded: ``fast`` (the shortcut of
         :func:`gateway.canbus.codec.values_decoder`) or ``cantools``."""
         return {r.message.name: "fast" if r.fast else "cantools" for r in self._routes.values()}
-
-    def _build_protectors(self) -> dict[int, E2EProtector]:
-        """Output frame id -> the protector of a variable whose output has ``e2e``."""
-        out = {}
-        for var in self.config.variables:
-            spec = var.output.e2e
-            if spec is None:
-                continue
-            msg = self.db.get_message_by_name(var.output.message)
-            profile, problems = e2e_profile(spec, msg)
-            if profile is None:
-                raise ConfigError(f"{self.config.source}: {problems[0][0]}: {problems[0][1]}")
-            out[msg.frame_id] = E2EProtector(profile, msg.length)
-        return out
 
     def can_filters(self) -> list[CanFilter]:
         """python-can filters for every input and Reset id: on socketcan the kernel drops every
@@ -450,93 +262,12 @@ class Pipeline:
         that is no variable makes the whole request an error: nothing is reset. A
         variable the local source may not reset is refused, and recorded as such.
         """
-        policy = self.config.reset_policy.local
-        names = self.names
-        if not policy.enabled:
-            return LocalAnswer(t, error=f"{policy.key} is off in the running config")
-        if variables is None:
-            chosen = list(policy.variables or names)
-        else:
-            unknown = [n for n in variables if n not in names]
-            if unknown:
-                return LocalAnswer(
-                    t, error=f"no variable {unknown[0]!r} (variables: {', '.join(names)})"
-                )
-            chosen = list(dict.fromkeys(variables))
-        allowed = policy.variables
-        gate = self.reset_gate
-        decided: list[ResetDecision] = []
-        barred = [names.index(n) for n in chosen if allowed is not None and n not in allowed]
-        if barred:
-            listed = ", ".join(allowed or ())
-            reason = f"not from the local source ({policy.key}.variables: {listed})"
-            decided += gate.refuse(source, barred, t, "local", reason, quiet_as)
-        ok = [names.index(n) for n in chosen if allowed is None or n in allowed]
-        decided += gate.decide(source, ok, t, quiet_as)
-        self._decide([d for d in decided if d.recorded])
-        by_variable = {d.variable: d for d in decided}
-        return LocalAnswer(
-            t,
-            tuple(
-                (n, by_variable[names.index(n)].accepted, by_variable[names.index(n)].reason)
-                for n in chosen
-            ),
-        )
-
-    def expect_from(self, t: float) -> None:
-        """From ``t`` on, a lane never heard is expected by :meth:`ready` for its timeout,
-        as if it had sent at ``t``: at start-up the first frame of a burst does not step
-        alone (which would vote the burst's other frames one cycle late, every cycle)."""
-        self._t_start = t
-        self._dead = None
-
-    def ready(self, t: float) -> bool:
-        """Frame-triggered mode: every lane still expected has a sample newer than the last
-        step. A lane is expected until its newest sample is older than its timeout (never
-        heard: until the timeout after :meth:`expect_from`).
-
-        False while nothing fresh has arrived (then the timer fallback steps). Asked
-        after every frame, so it answers from counters in all but one case: a lane
-        expected at the last step that has not sent since may have timed out by ``t``
-        (``t`` not before the last step).
-        """
-        if self._n_fresh == 0:
-            return False
-        if self._n_fresh == self._n_lanes:
-            return True
-        if self._dead is None:
-            self._look()
-        if self._n_covered == self._n_lanes:
-            return True  # every lane is fresh or was no longer expected at the step
-        if t <= self._alive_until:
-            return False  # a lane expected at the step, not fresh, is expected still
-        if not self._exact:  # past step()'s cheap bound: count exactly, then decide
-            self._look()
-            if self._n_covered == self._n_lanes:
-                return True
-            if t <= self._alive_until:
-                return False
-        return not bool((~self.fresh & (t <= self._expiry)).any())
-
-    def _look(self) -> None:
-        """ready()'s exact bookkeeping of what the last step left (a few numpy calls)."""
-        never = np.isneginf(self.t_last)
-        self._expiry = np.where(never, self._t_start, self.t_last) + self.timeout
-        self._dead = dead = self._expiry < self._t_step
-        self._n_dead = int(np.count_nonzero(dead))
-        self._dead_list = dead.ravel().tolist()
-        self._n_covered = int(np.count_nonzero(self.fresh | dead))
-        expected = self._expiry[~dead]
-        self._alive_until = float(expected.min()) if expected.size else math.inf
-        self._exact = True
+        decided, answer = self.reset_gate.local(self.names, variables, source, t, quiet_as)
+        if not answer.error:
+            self._decide([d for d in decided if d.recorded])
+        return answer
 
     # -- the cycle ------------------------------------------------------------------
-    def _valid_at(self, t: float) -> np.ndarray:
-        """The input validities at ``t``: decoded 1, the value fresh, the validity fresh."""
-        alive = (t - self.t_last) <= self.timeout
-        alive &= (t - self.t_valid) <= self.timeout
-        return self.validity & alive
-
     def inputs(self, t: float) -> BankInputs:
         """This cycle's bank inputs from the newest samples, and the cycle consumed.
 
@@ -553,18 +284,7 @@ class Pipeline:
         timed_out = int(np.count_nonzero(self.validity)) - int(np.count_nonzero(valid))
         if self._routes_protected:  # the newest value frame failed its E2E check: invalid
             valid &= self.e2e_verdict == 0
-        # ready()'s bookkeeping for the next cycle, from counters when every lane sent since
-        # the previous step and no timeout has passed since: then none timed out at this
-        # step, and none can before the previous step's time plus the shortest timeout
-        every_lane_sent = self._n_fresh == self._n_lanes
-        if every_lane_sent and t - self._t_step <= self._timeout_min:
-            self._dead, self._n_dead, self._n_covered = self._none_dead, 0, 0
-            self._alive_until, self._exact = self._t_step + self._timeout_min, False
-        else:
-            self._dead = None
-        self._t_step = t
-        self.fresh.fill(False)
-        self._n_fresh = 0
+        self._consume(t)
         self._reset_next.fill(False)
         st = self.stats
         st.steps += 1
@@ -589,30 +309,12 @@ class Pipeline:
                     buf = bytearray(f.data)
                     tx.protect(buf)
                     f.data = buf
-        events = self._events(t, out, self._reset_decisions)
+        events = self._faults.events(t, out, self._reset_decisions)
         if self._routes_protected and not np.array_equal(self.e2e_verdict, self._e2e_prev):
-            events += self._e2e_events(t)
+            events += e2e_events(t, self.names, self.e2e_verdict, self._e2e_prev, self.e2e_counts)
         self._reset_decisions = []
         self._last_output = out
         return StepResult(out, frames, events, reset)
-
-    def _e2e_events(self, t: float) -> list[FaultEvent]:
-        """A lane whose E2E verdict changed since the last step: ``failed`` with the reason,
-        or ``passed`` with the counts per reason since start (the record keeps them)."""
-        events = []
-        for v, i in zip(*np.nonzero(self.e2e_verdict != self._e2e_prev), strict=True):
-            reason = int(self.e2e_verdict[v, i])
-            if reason:
-                events.append(
-                    FaultEvent(t, self.names[v], int(i) + 1, "e2e", "failed", REASONS[reason])
-                )
-            else:
-                counts = ", ".join(
-                    f"{REASONS[r]} {int(self.e2e_counts[v, i, r])}" for r in range(1, len(Reason))
-                )
-                events.append(FaultEvent(t, self.names[v], int(i) + 1, "e2e", "passed", counts))
-        self._e2e_prev[...] = self.e2e_verdict
-        return events
 
     def e2e_report(self) -> dict[str, dict[int, dict[str, int]]]:
         """Counts per variable, lane (1..4) and reason of the E2E-protected inputs."""
@@ -624,49 +326,6 @@ class Pipeline:
                     out.setdefault(var.name, {})[i + 1] = counts
         return out
 
-    def _events(self, t: float, out: Any, decisions: list[ResetDecision]) -> list[FaultEvent]:
-        names = self.names
-        events: list[FaultEvent] = []
-        for d in decisions:
-            if d.accepted:
-                events.append(FaultEvent(t, names[d.variable], None, "reset", "applied", d.source))
-            else:
-                detail = f"{d.source}: {d.reason}"
-                events.append(FaultEvent(t, names[d.variable], None, "reset", "refused", detail))
-        # every compared kind side by side (the layout of ``self._prev_all``): one
-        # comparison for the whole step, the kinds are walked only when something changed
-        cur = self._cur_all
-        np.concatenate(_PER_LANE(out), axis=1, out=self._cur_signals, casting="unsafe")
-        j = self._cur_signals.shape[1]
-        for role in VARIABLE_EVENTS:
-            cur[:, j] = getattr(out, role.name)
-            j += 1
-        prev_all = self._prev_all
-        if cur.tobytes() == prev_all.tobytes():  # bools: 0 or 1 bytes
-            return events
-        prev = self._prev
-        j = 0
-        for role in LANE_EVENTS:
-            on, off = role.events  # type: ignore[misc]
-            a = cur[:, j : j + 4]
-            j += 4
-            changed = a != prev[role.name]
-            if changed.any():
-                for v, i in zip(*np.nonzero(changed), strict=True):
-                    state = on if a[v, i] else off
-                    events.append(FaultEvent(t, names[v], int(i) + 1, role.name, state))
-        for role in VARIABLE_EVENTS:
-            on, off = role.events  # type: ignore[misc]
-            a = cur[:, j]
-            j += 1
-            changed = a != prev[role.name]
-            if changed.any():
-                for v in np.flatnonzero(changed).tolist():
-                    state = on if a[v] else off
-                    events.append(FaultEvent(t, names[v], None, role.name, state))
-        prev_all[...] = cur  # the views in self._prev follow
-        return events
-
     # -- status -----------------------------------------------------------------------
     def status_values(self, counters: Mapping[str, int] | None = None) -> dict[str, int]:
         """The status frame's values: the pipeline's own, overridden by the caller's counters.
@@ -675,23 +334,15 @@ class Pipeline:
         frames_rejected, tx_errors, bus_off, mode, min_quality, missed_deadlines,
         record_dropped (the last two, and overruns and late cycles, come from the caller).
         """
-        st = self.stats
-        out = self._last_output
-        values = {
-            "cycles": st.steps,
-            "bus_errors": st.error_frames,
-            "frames_rejected": st.rejected,
-            # held until a status frame has carried it: the next good frame clears
-            # bus_off, and a bench must still see that it happened
-            "bus_off": int(self.bus_off or self._bus_off_seen),
-            "bus_off_count": st.bus_off,
-            "mode": int(self.config.mode == "frame"),
-            "min_quality": int(np.min(out.quality)) if out is not None else 0,
-            "e2e_failures": st.e2e_failures,
-        }
-        if counters:
-            values.update(counters)
-        return values
+        # bus_off held until a status frame has carried it: the next good frame clears
+        # bus_off, and a bench must still see that it happened
+        return status_values(
+            self.stats,
+            self.bus_off or self._bus_off_seen,
+            self.config.mode == "frame",
+            self._last_output,
+            counters,
+        )
 
     def status_frames(self, counters: Mapping[str, int] | None = None) -> list[can.Message]:
         """The status frames, from one set of values: the heartbeat, then the health frame
@@ -739,8 +390,8 @@ class Pipeline:
             self.e2e_verdict[v] = old.e2e_verdict[w]
             self._e2e_prev[v] = old._e2e_prev[w]
             self.e2e_counts[v] = old.e2e_counts[w]
-            for kind, a in old._prev.items():
-                self._prev[kind][v] = a[w]
+            for kind, a in old._faults.prev.items():
+                self._faults.prev[kind][v] = a[w]
         self._n_fresh = int(np.count_nonzero(self.fresh))
         self._t_step, self._dead = old._t_step, None
         self.bus_off = old.bus_off
@@ -769,26 +420,3 @@ class Pipeline:
             if old.names[d.variable] in index
         ]
         self._bus_off_seen = old._bus_off_seen
-
-
-#: the per-lane event roles of a VoterOutput, side by side
-_PER_LANE = attrgetter(*(r.name for r in LANE_EVENTS))
-
-
-def _initial_output(n: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """The voter's power-on state (docs/voter.md): all valid, no fault indicated.
-
-    One (n, 4 per lane event role + 1 per variable event role) bool array in the
-    order of :data:`LANE_EVENTS` then :data:`VARIABLE_EVENTS`, and a view of it per
-    role ((n, 4) or (n,)). A validity starts at 1, a fault indication at 0.
-    """
-    width = 4 * len(LANE_EVENTS) + len(VARIABLE_EVENTS)
-    every = np.zeros((n, width), dtype=bool)
-    prev: dict[str, np.ndarray] = {}
-    j = 0
-    for role in (*LANE_EVENTS, *VARIABLE_EVENTS):
-        view = every[:, j : j + 4] if role.lanes else every[:, j]
-        j += 4 if role.lanes else 1
-        view[...] = role.events == VALIDITY_EVENTS
-        prev[role.name] = view
-    return every, prev

@@ -197,6 +197,48 @@ class ResetGate:
         coalescing): every decision, each ``recorded`` or counted only."""
         return [self._refuse(source, v, t, kind, reason, quiet_as) for v in variables]
 
+    def local(
+        self,
+        names: Sequence[str],
+        variables: Sequence[str] | None,
+        source: str,
+        t: float,
+        quiet_as: str | None = None,
+    ) -> tuple[list[ResetDecision], LocalAnswer]:
+        """A local Reset request (``quadvote reset``) at ``t`` for ``variables`` of the
+        config's ``names`` (None: every one the local source may reset): every decision,
+        and the answer to the requester (:meth:`Pipeline.local_reset
+        <gateway.core.pipeline.Pipeline.local_reset>`)."""
+        policy = self.policy.local
+        if not policy.enabled:
+            return [], LocalAnswer(t, error=f"{policy.key} is off in the running config")
+        if variables is None:
+            chosen = list(policy.variables or names)
+        else:
+            unknown = [n for n in variables if n not in names]
+            if unknown:
+                return [], LocalAnswer(
+                    t, error=f"no variable {unknown[0]!r} (variables: {', '.join(names)})"
+                )
+            chosen = list(dict.fromkeys(variables))
+        allowed = policy.variables
+        decided: list[ResetDecision] = []
+        barred = [names.index(n) for n in chosen if allowed is not None and n not in allowed]
+        if barred:
+            listed = ", ".join(allowed or ())
+            reason = f"not from the local source ({policy.key}.variables: {listed})"
+            decided += self.refuse(source, barred, t, "local", reason, quiet_as)
+        ok = [names.index(n) for n in chosen if allowed is None or n in allowed]
+        decided += self.decide(source, ok, t, quiet_as)
+        by_variable = {d.variable: d for d in decided}
+        return decided, LocalAnswer(
+            t,
+            tuple(
+                (n, by_variable[names.index(n)].accepted, by_variable[names.index(n)].reason)
+                for n in chosen
+            ),
+        )
+
     # -- rules ----------------------------------------------------------------------------
     def _inhibited(self, t: float) -> str | None:
         for i, cond in enumerate(self.policy.allow_when):
