@@ -1,9 +1,10 @@
 """Files and config: what the gateway reads from and writes to disk, as values.
 
-``config`` (the frozen, validated ``GatewayConfig``), ``schema`` (key-by-key
-validation of parsed YAML), ``yamlfile`` and ``paramfile`` (YAML and voter parameter
-files), ``csvio`` (the cycle-by-cycle CSV), ``record`` (the SQLite maintenance record)
-and ``logs`` (reading recorded CAN logs, writing outputs atomically).
+``config`` (the frozen, validated ``GatewayConfig``; a package, one module per section
+of the file), ``schema`` (key-by-key validation of parsed YAML), ``yamlfile`` and
+``paramfile`` (YAML and voter parameter files), ``csvio`` (the cycle-by-cycle CSV),
+``record`` (the SQLite maintenance record) and ``logs`` (reading recorded CAN logs,
+writing outputs atomically).
 
 May import: the voter's parameters and role table, the core's value types
 (``gateway.core.reset``'s policies, ``gateway.core.scenario``), ``gateway.errors``.
