@@ -26,7 +26,7 @@ def test_affinity_to_missing_cpu_warns() -> None:
 def test_fifo_and_mlockall_in_a_child_process() -> None:
     """In a child so the test process keeps its scheduling; applied or one warning each."""
     code = (
-        "from gateway import rt; r = rt.apply(priority=10, lock=True); "
+        "from gateway.daemon import rt; r = rt.apply(priority=10, lock=True); "
         "print(len(r.applied) + len(r.warnings)); "
         "import os; print(os.sched_getscheduler(0) == os.SCHED_FIFO, 'SCHED_FIFO 10' in r.applied)"
     )
@@ -41,7 +41,7 @@ def test_fifo_and_mlockall_in_a_child_process() -> None:
 def test_fifo_refused_without_privilege_is_a_warning() -> None:
     """Drop RLIMIT_RTPRIO to 0 in a non-root child: SCHED_FIFO must be refused cleanly."""
     code = (
-        "import os, resource; from gateway import rt; "
+        "import os, resource; from gateway.daemon import rt; "
         "resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0)); "
         "os.setuid(65534) if os.getuid() == 0 else None; "
         "r = rt.apply(priority=10); "
