@@ -383,7 +383,7 @@ def load_config(path: str | Path) -> GatewayConfig:
 
 def default_config() -> GatewayConfig:
     """The embedded demo config (python-can's virtual bus, the embedded DBC)."""
-    path = Path(__file__).with_name("data") / "demo.yaml"
+    path = Path(__file__).resolve().parent.parent / "data" / "demo.yaml"
     return parse_config(read_yaml(path), "<embedded demo.yaml>", path.parent)
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from gateway.tools.simulate import ScenarioSpec, load_scenario
 
 #: the embedded scenario (a copy of config/scenarios/paper.yaml, kept equal by a test)
-SCENARIO = Path(__file__).resolve().parent.parent / "data" / "paper-scenario.yaml"
+SCENARIO = Path(__file__).resolve().parents[2] / "data" / "paper-scenario.yaml"
 
 #: how far a time may be from the paper's and still count as the paper's (the paper
 #: gives them to 0.1 s, some "around"); the same tolerance as the section 4 tests
