@@ -123,25 +123,44 @@ def _header(gw: Any, sim: Any, args: argparse.Namespace) -> str:
     )
 
 
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """What a run plays: the gateway on a channel of its own, the scenario, its frames."""
+
+    config: Any
+    channel: str
+    gw: Any
+    sim: Any
+    frames: list[Any]
+
+    @classmethod
+    def made(cls, mode: str | None = None) -> Setup:
+        from gateway.daemon.builder import build
+        from gateway.files.config import default_config
+        from gateway.tools.demo.paper import paper_scenario
+        from gateway.tools.simulate import Simulation
+
+        config = default_config()
+        # a channel of its own, so that two demos in one process (the tests) never meet
+        channel = f"{config.bus.channel}-{uuid.uuid4().hex[:8]}"
+        gw = build(config.with_bus(channel=channel), mode=mode)
+        # the sensors send in the middle of each cycle: the loop may then wake up to half
+        # a period late, and a frame leave up to half a period late, and each cycle still
+        # votes its own frames
+        spec = dataclasses.replace(paper_scenario(), phase_s=gw.settings.period_s / 2)
+        sim = Simulation(spec, gw.config, gw.db)
+        frames = list(sim.frames())  # made before the clock starts: the sensors only send
+        return cls(config, channel, gw, sim, frames)
+
+
 def _run(args: argparse.Namespace, terminal: Any) -> int:
     from gateway.daemon.builder import build
-    from gateway.files.config import default_config
-    from gateway.tools.demo.paper import paper_scenario
     from gateway.tools.demo.summary import summary
     from gateway.tools.demo.timeline import run_virtual
-    from gateway.tools.simulate import Simulation
 
-    config = default_config()
-    # a channel of its own, so that two demos in one process (the tests) never meet
-    channel = f"{config.bus.channel}-{uuid.uuid4().hex[:8]}"
-    gw = build(config.with_bus(channel=channel), mode=args.mode)
-    # the sensors send in the middle of each cycle: the loop may then wake up to half a
-    # period late, and a frame leave up to half a period late, and each cycle still
-    # votes its own frames
-    spec = dataclasses.replace(paper_scenario(), phase_s=gw.settings.period_s / 2)
-    sim = Simulation(spec, gw.config, gw.db)
+    setup = Setup.made(args.mode)
+    gw, sim, frames = setup.gw, setup.sim, setup.frames
     origin, slots = sim.spec.start_s, sim.n_cycles
-    frames = list(sim.frames())  # made before the clock starts: the sensors only send
     header = _header(gw, sim, args)
     out: TextIO = sys.stdout
     width = _width(out) if out.isatty() else 100
@@ -154,7 +173,7 @@ def _run(args: argparse.Namespace, terminal: Any) -> int:
     reference = None
     if live.realtime is not None and not live.realtime.kept:
         # the timeline the run should have shown: the same frames on a virtual clock
-        again = build(config.with_bus(channel=channel), mode=args.mode)
+        again = build(setup.config.with_bus(channel=setup.channel), mode=args.mode)
         reference = run_virtual(again, frames, origin, slots)
     out.write(
         summary(
@@ -166,6 +185,7 @@ def _run(args: argparse.Namespace, terminal: Any) -> int:
             calibration=live.calibration,
             counters=live.counters(),
             reference=reference,
+            blame=live.blame,
         )
     )
     out.flush()
@@ -189,6 +209,9 @@ class _Live:
         self.heard: list[bytes] = []  # those the listener heard on the bus
         self.loop: Any = None
         self.player: Any = None
+        #: CPU seconds each part used during the run (thread time, robust to load)
+        self.cpu: dict[str, float] = {}
+        self.blame: Any = None  # the likely cause, when the run missed real time
 
     def run(self) -> int:
         import can
@@ -197,6 +220,7 @@ class _Live:
         from gateway.canbus.clock import Clock
         from gateway.daemon.loop import Loop
         from gateway.tools.demo.calibrate import CYCLES, calibrate
+        from gateway.tools.demo.machine import Sampler
         from gateway.tools.demo.timeline import check_real_time, expected_inputs
         from gateway.tools.demo.view import LogFeed, Progress, render
         from gateway.tools.play import Pacer, Player
@@ -219,17 +243,36 @@ class _Live:
         channel = gw.config.bus.channel
         timeline = self.timeline
 
+        cpu = self.cpu
+        cpu["record"] = 0.0
+
         def after_slot(loop: Any) -> None:
             step = loop.last_step
             if step is not None and step.slot == loop.stepper.slot and step.slot < slots:
+                mark = time.thread_time()
                 timeline.record(step, loop.pipeline)
                 self.sent.extend(bytes(f.data) for f in step.result.frames)
+                cpu["record"] += time.thread_time() - mark
+
+        def timed(part: str, work: Any) -> Any:
+            def body() -> None:
+                mark = time.thread_time()
+                try:
+                    work()
+                finally:
+                    cpu[part] = time.thread_time() - mark
+
+            return body
 
         self.loop = loop = Loop.of(gw, bus, clock=clock, after_slot=after_slot)
+        # one node beside the gateway's, as a bench PC with one CAN interface: the
+        # sensors send on it and the listener reads the gateway's outputs from it (a
+        # virtual bus copies each frame to every other node: two nodes, not three, and
+        # no listener thread woken by every sensor frame; the view's thread takes the
+        # heard frames off the queue at each refresh)
+        bench = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
         sensor_bus = GatewayBus(
-            lambda: can.Bus(interface="virtual", channel=channel, receive_own_messages=False),
-            name=f"virtual:{channel} (sensors)",
-            clock=clock,
+            lambda: bench, bench, name=f"virtual:{channel} (sensors)", clock=clock
         )
         pacer = Pacer(1.0, clock=clock.now, sleep=lambda s: time.sleep(clock.real_seconds(s)))
         self.player = player = Player(sensor_bus, pacer)
@@ -243,33 +286,39 @@ class _Live:
         out_ids = {
             gw.db.get_message_by_name(v.output.message).frame_id for v in gw.config.variables
         }
-        listen_bus = can.Bus(
-            interface="virtual",
-            channel=channel,
-            receive_own_messages=False,
-            can_filters=[{"can_id": i, "can_mask": 0x7FF} for i in out_ids],
-        )
-        stop = threading.Event()
+        cpu["listener"] = 0.0
 
         def listen() -> None:
-            while not stop.is_set():
-                msg = listen_bus.recv(0.05)
-                if msg is not None and msg.arbitration_id in out_ids:
+            """The output frames on the bench node's queue since the last call."""
+            mark = time.thread_time()
+            msg = bench.recv(0.0)
+            while msg is not None:
+                if msg.arbitration_id in out_ids:
                     self.heard.append(bytes(msg.data))
+                msg = bench.recv(0.0)
+            cpu["listener"] += time.thread_time() - mark
 
         threads = {
-            "loop": threading.Thread(target=loop.run, args=(slots * period,), name="demo-loop"),
-            "sensors": threading.Thread(target=sensors, name="demo-sensors", daemon=True),
-            "listener": threading.Thread(target=listen, name="demo-listener", daemon=True),
+            "loop": threading.Thread(
+                target=timed("loop", lambda: loop.run(slots * period)), name="demo-loop"
+            ),
+            "sensors": threading.Thread(
+                target=timed("player", sensors), name="demo-sensors", daemon=True
+            ),
         }
         feed = LogFeed(timeline)
+        self.sampler = sampler = Sampler(clock.now)
         code = 0
         started = time.monotonic()
+        view_mark, process_mark = time.thread_time(), time.process_time()
+        sampler.start()
         for thread in threads.values():
             thread.start()
         try:
             while threads["loop"].is_alive():
-                threads["loop"].join(REFRESH_S if terminal.tty else 0.25)
+                threads["loop"].join(REFRESH_S)
+                sampler.sample()
+                listen()
                 if args.no_live:
                     continue
                 if terminal.tty:
@@ -287,16 +336,17 @@ class _Live:
             code = 130
         finally:
             loop.request_stop()
+            cpu["view"] = time.thread_time() - view_mark - cpu["listener"]
             threads["loop"].join()
             wall = time.monotonic() - started
             player.request_stop()
             threads["sensors"].join(5.0)
-            time.sleep(0.05)  # the listener takes the last outputs off the bus
-            stop.set()
-            threads["listener"].join(2.0)
+            listen()  # a virtual send is on the queue when it returns: the last outputs
+            sampler.sample()
             for b in (bus, sensor_bus):
                 b.shutdown()
-            listen_bus.shutdown()
+            cpu["process"] = time.process_time() - process_mark
+            cpu["loop"] = cpu.get("loop", 0.0) - cpu["record"]
         if not args.no_live:
             if terminal.tty and timeline.latest is not None:
                 st = loop.stats
@@ -323,7 +373,31 @@ class _Live:
             wall_s=wall,
             upto=loop.stepper.slot,  # the slots it reached (all, unless interrupted)
         )
+        if not self.realtime.kept:
+            self.blame = self._blame(sampler)
+        sampler.close()
         return code
+
+    def _blame(self, sampler: Any) -> Any:
+        """The likely cause of the cycles not kept, from the samples around them."""
+        from gateway.tools.demo.machine import attribute, load_average, p99
+
+        rt, loop = self.realtime, self.loop
+        period, t0 = self.gw.settings.period_s, loop.started_at or 0.0
+        # a slot not kept: from its start to half a period after its deadline (its
+        # frames, and the next slot's, were due then); an overrun: its whole slot
+        spans = [(t0 + k * period, t0 + (k + 1.5) * period) for k in rt.skipped + rt.stale]
+        spans += [(i.deadline - period, i.end) for i in loop.stats.incidents if i.kind == "overrun"]
+        return attribute(
+            sampler.samples,
+            spans,
+            cycles=rt.off,
+            cpus=sampler.cpus,
+            loop_cpu_s=p99(list(loop.stats.cpu_s)),
+            budget_s=period / self.args.speed / 2,
+            busiest=sampler.busiest(),
+            load=load_average(),
+        )
 
     def counters(self) -> dict[str, Any]:
         st = self.loop.stats

@@ -20,6 +20,7 @@ import numpy as np
 
 from gateway.core.pipeline import FaultEvent
 from gateway.tools.demo.calibrate import Calibration
+from gateway.tools.demo.machine import Blame
 from gateway.tools.demo.paper import SECTION4, TOLERANCE_S, Reported
 from gateway.tools.demo.reasons import BY_NAME, label
 from gateway.tools.demo.timeline import Cycle, RealTime, Timeline
@@ -360,7 +361,11 @@ def end_lines(timeline: Timeline, width: int) -> list[str]:
 
 
 def real_time_lines(
-    rt: RealTime | None, calibration: Calibration | None, width: int, period_s: float
+    rt: RealTime | None,
+    calibration: Calibration | None,
+    width: int,
+    period_s: float,
+    blame: Blame | None = None,
 ) -> list[str]:
     if rt is None:
         text = (
@@ -428,7 +433,10 @@ def real_time_lines(
         )
     else:
         text += f" {calibration.words()} Try --speed {calibration.suggest():g}, or --virtual."
-    return _wrap(text, width)
+    lines = _wrap(text, width)
+    if blame is not None:
+        lines += _wrap(blame.line(), width)
+    return lines
 
 
 def _kinds(timeline: Timeline) -> set[str]:
@@ -488,6 +496,7 @@ def summary(
     calibration: Calibration | None = None,
     counters: dict[str, Any] | None = None,
     reference: Timeline | None = None,
+    blame: Blame | None = None,
 ) -> str:
     """The whole summary as text (one trailing newline).
 
@@ -497,7 +506,7 @@ def summary(
     """
     faults = list(faults)
     out = [*_wrap(header, width), ""]
-    out += [*real_time_lines(realtime, calibration, width, timeline.period), ""]
+    out += [*real_time_lines(realtime, calibration, width, timeline.period, blame), ""]
     told: Timeline | None = timeline
     what = "What happened"
     if realtime is not None and not realtime.kept:
