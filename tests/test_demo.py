@@ -25,6 +25,7 @@ from gateway.daemon.builder import build
 from gateway.files.config import default_config
 from gateway.tools.demo import paper
 from gateway.tools.demo.calibrate import Calibration, calibrate
+from gateway.tools.demo.machine import Blame, Sample, attribute, busiest, read_stat, windows
 from gateway.tools.demo.reasons import LANE_REASONS, VARIABLE_REASONS, label, lane_status
 from gateway.tools.demo.summary import summary
 from gateway.tools.demo.timeline import (
@@ -387,14 +388,91 @@ def test_the_live_demo_says_whether_it_kept_real_time(
     assert main(["demo", "--no-live"]) == 0
     out, err = capsys.readouterr()
     assert "What happened" not in err and out.startswith("quadvote demo:")
+    # the calibration is stated before the run, at the default speed
+    assert re.search(r"calibration: the fastest speed this machine held in 200 cycles", err)
+    assert "playing at 2x" in " ".join(err.split())
     flat = " ".join(out.split())
-    if "Real time: kept at 4x" in flat:
+    if "Real time: kept at 2x" in flat:
         assert rows(out) == rows(run.text(width=100))
     else:
         m = re.search(r"could not keep real time for (\d+) of 4000 cycles", flat)
         assert m and int(m.group(1)) > 0
         assert "What the live run did" in out
+        assert re.search(
+            r"Likely cause of the \d+ late cycles: (host steal|another process's "
+            r"CPU|the demo's own cycle cost|not measured)",
+            flat,
+        )
         assert "The paper's times: 9 of the 9 it gives met within 0.3 s." in out
     counters = re.search(r"Counters: (\d+) cycles voted", flat)
     assert counters and 0 < int(counters.group(1)) <= 4000
     assert "each equal to the frame sent" in flat
+
+
+def test_calibration_is_stated_before_the_run() -> None:
+    c = Calibration(200, cost_s=0.0004, wake_s=0.0001, period_s=PERIOD)
+    said = c.statement(4.0)
+    assert said.startswith("calibration: the fastest speed this machine held in 200 cycles")
+    assert "about 10x" in said and said.endswith("playing at 4x, within it.")
+    assert c.statement(12.0).endswith("playing at 12x, ABOVE it.")
+
+
+# -- why a run missed real time ---------------------------------------------------------------
+
+
+def samples(steps: list[tuple[float, float, float]], dt: float = 0.4) -> list[Sample]:
+    """Samples every ``dt`` loop seconds (0.1 real s at 4x), each step adding (busy, steal,
+    own) CPU seconds to the counters."""
+    out, busy, steal, own = [Sample(0.0, 0.0, 0.0, 0.0, 0.0)], 0.0, 0.0, 0.0
+    for k, (b, s, o) in enumerate(steps, start=1):
+        busy, steal, own = busy + b, steal + s, own + o
+        out.append(Sample(k * dt, k * dt / 4, busy, steal, own))
+    return out
+
+
+def test_the_cause_is_measured_around_the_late_cycles_only() -> None:
+    quiet, others, stolen = (0.03, 0.0, 0.02), (0.19, 0.0, 0.02), (0.05, 0.08, 0.02)
+    trace = samples([quiet, quiet, others, quiet, stolen, quiet])
+    late = [(0.85, 0.9)]  # inside the third interval (0.8 to 1.2 on the loop's clock)
+    assert windows(trace, late) == [(trace[2], trace[3])]
+    kw: dict[str, Any] = dict(cycles=3, cpus=2, loop_cpu_s=0.0003, budget_s=0.00125)
+    b = attribute(trace, late, **kw, busiest=("pytest", 2.5), load="7.1 6.0 3.2")
+    assert b.kind == "others" and b.others == pytest.approx(1.7) and b.own == pytest.approx(0.2)
+    line = b.line()
+    assert line.startswith("Likely cause of the 3 late cycles: another process's CPU.")
+    assert "other processes kept 1.7 of the 2 CPUs busy (the busiest: pytest, 2.5 s" in line
+    assert "this demo 0.2, host steal 0.00; load average 7.1 6.0 3.2" in line
+    assert "0.30 ms of CPU (99th percentile) of the 1.25 ms a cycle may take" in line
+    b = attribute(trace, [(1.7, 1.75)], **kw)
+    assert b.kind == "steal" and b.steal == pytest.approx(0.8)
+    assert "host steal (the machine's host ran something else" in b.line()
+    # the demo itself: its threads kept the CPUs, nothing else did
+    own = samples([(0.09, 0.0, 0.08)] * 3)
+    assert attribute(own, [(0.5, 0.6)], **kw).kind == "own"
+    # a loop cycle costlier than its bound is the demo's, however little the others used
+    kw["loop_cpu_s"] = 0.002
+    assert attribute(samples([(0.02, 0.0, 0.005)] * 3), [(0.5, 0.6)], **kw).kind == "own"
+    # no samples (no /proc/stat): said, not guessed
+    b = attribute([], late, **kw)
+    assert b.kind == "unknown" and "not measured" in b.line()
+
+
+def test_proc_stat_and_the_busiest_process() -> None:
+    text = "cpu  100 5 50 900 10 3 2 40 0 0\ncpu0 50 2 25 450 5 1 1 20 0 0\n"
+    assert read_stat(text, 100.0) == (pytest.approx(1.6), pytest.approx(0.4))
+    assert read_stat("intr 1 2 3\n", 100.0) is None
+    before = {1: ("init", 1.0), 7: ("pytest", 10.0), 9: ("quadvote", 3.0)}
+    after = {1: ("init", 1.1), 7: ("pytest", 12.5), 9: ("quadvote", 9.0), 11: ("cc1", 0.5)}
+    assert busiest(before, after, own=9) == ("pytest", 2.5)
+
+
+def test_a_missed_run_gives_its_likely_cause_in_one_line() -> None:
+    r = virtual(duration_s=15.0)
+    live = run_virtual(build(default_config()), stalled(r, 1300, 10, 2.5 * PERIOD), r.origin, 1500)
+    expected = expected_inputs(r.gw, r.frames, r.origin, r.sim.n_cycles)
+    rt = check_real_time(live, expected, speed=4.0, stats=Stats(), timeouts=0, wall_s=4.0)
+    blame = Blame("others", rt.off, 0.0, 1.6, 0.3, 2, 0.0004, 0.00125, ("cc1", 4.0), "6.0 5 4")
+    text = summary(live, r.sim.fault_intervals(), header="t", realtime=rt, blame=blame)
+    lines = [x for x in text.splitlines() if x.startswith("Likely cause")]
+    assert len(lines) == 1 and "another process's CPU" in lines[0]
+    assert " ".join(blame.line().split()) in " ".join(text.split())

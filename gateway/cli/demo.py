@@ -38,7 +38,7 @@ from typing import Any, TextIO
 
 HELP = "play the paper's section 4 scenario through the gateway on a virtual bus"
 
-SPEED_DEFAULT = 4.0
+SPEED_DEFAULT = 2.0
 #: the live view's refresh interval in a terminal (real seconds)
 REFRESH_S = 0.1
 
@@ -232,6 +232,7 @@ class _Live:
         self.calibration = calibrate(
             gw.config, [f for f in self.frames if f[1] < until], self.origin, mode=args.mode
         )
+        terminal.note(self.calibration.statement(args.speed))
         warning = self.calibration.warning(args.speed)
         if warning:
             terminal.note(f"warning: {warning}")

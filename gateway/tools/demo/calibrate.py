@@ -4,7 +4,8 @@ Before the live run, the first cycles of the scenario go once through everything
 a demo cycle does, one after the other in one thread and as fast as they can:
 the simulated sensors' frames sent on a virtual bus of their own, received by a
 second gateway built from the same config, fed to its stepping core, one voter
-step, the output frames sent and decoded by a listener, the step recorded for
+step, the output frames sent and decoded by a listener on the sensors' node (as
+in the live run), the step recorded for
 the view, the status frame. The median wall time of one such cycle is what a
 cycle costs on this machine now, its load included. Then 200 short sleeps
 measure how late a sleeping thread wakes up here now (on a busy machine, the
@@ -78,6 +79,15 @@ class Calibration:
             f"about {self.max_speed:.2g}x."
         )
 
+    def statement(self, speed: float) -> str:
+        """What the run is about to do, said before it starts (every run)."""
+        verdict = "within it" if self.holds(speed) else "ABOVE it"
+        return (
+            f"calibration: the fastest speed this machine held in {self.cycles} cycles is about "
+            f"{self.max_speed:.2g}x (a cycle {self.cost_s * 1e3:.2f} ms, a wake-up "
+            f"{self.wake_s * 1e3:.2f} ms late); playing at {speed:g}x, {verdict}."
+        )
+
     def warning(self, speed: float) -> str | None:
         """A warning for a ``--speed`` this machine cannot hold, else None."""
         if self.holds(speed):
@@ -109,8 +119,9 @@ def calibrate(
         )
         for v in gw.config.variables
     }
+    # one node for the sensors and the listener, as the live run has (its bench node)
     sensors = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    listener = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    listener = sensors
     bus = gw.open_bus()
     costs = []
     i = 0
@@ -155,7 +166,6 @@ def calibrate(
     finally:
         bus.shutdown()
         sensors.shutdown()
-        listener.shutdown()
     return Calibration(cycles, statistics.median(costs) if costs else 0.0, wake_up(), period)
 
 
