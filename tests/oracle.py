@@ -232,13 +232,14 @@ class OracleVoter:
         """2.3.5 (docs step 6b): suspicion on four signals free of this cycle's faults."""
         if reset:
             # READING: Reset clears the confirmation and the counter, and the split
-            # is evaluated again on the restored set in the same cycle (docs 6b).
+            # is evaluated again on the restored set in the same cycle (docs 6b);
+            # it is not confirmed while Reset is 1, whatever the persistence.
             self.sc = 0
             self.split_confirmed = False
         cond = scenario and not any(miscompare) and not any(osc)
         if cond:
             self.sc += 1
-            if self.sc > self.n_split:
+            if self.sc > self.n_split and not reset:
                 self.split_confirmed = True
         else:
             self.sc = 0
@@ -368,15 +369,17 @@ class OracleVoter:
         flagged: list[bool],
         rng: list[bool],
         osc: list[bool],
-        possible: list[bool],
         suspected: bool,
         confirmed: bool,
         reset: bool,
     ) -> list[bool]:
-        """2.3.2 / R-D-4 (docs step 8): only among this cycle's valid signals, >= 3 of them."""
+        """2.3.2 / R-D-4 (docs step 8): only among this cycle's valid signals, >= 3 of them.
+
+        A possible oscillatory fault is not a fault (2.3.4): that signal is one of them.
+        """
         cand = [
             valid[i]
-            and not (flagged[i] or rng[i] or osc[i] or possible[i])
+            and not (flagged[i] or rng[i] or osc[i])
             and not suspected
             and not confirmed
             for i in range(N_SIGNALS)
@@ -482,7 +485,7 @@ class OracleVoter:
         valid = self._consolidation(fault, reset)
         # 8. instantaneous miscompare
         inst = self._instantaneous_miscompare(
-            valid, flagged, rng, osc, possible, suspected, confirmed, reset
+            valid, flagged, rng, osc, suspected, confirmed, reset
         )
         # 9. vote
         used, voted, quality, newly_primed = self._vote(valid, inst, possible, suspected, confirmed)

@@ -436,16 +436,21 @@ def test_reset_during_a_standing_split_never_votes_the_mid_gap_value():
     assert not np.isclose(tr.voted, mid_gap).any()
 
 
-@pytest.mark.req("R-2.3.5-5", "R-D-13")
-def test_reset_during_a_split_with_zero_persistence_confirms_again_at_once():
+@pytest.mark.req("R-2.3.5-5", "R-2.4-4", "R-D-13")
+def test_reset_during_a_split_with_zero_persistence_confirms_again_after_it():
+    """2.3.5: Reset removes "the 2 by 2 split fault indication", with no exception for a
+    persistence of 0: in the one Reset cycle the split is only suspected and all four
+    are valid; it is confirmed again in the next cycle, the voted value held throughout."""
     p = params(split__persistence_s=0.0)
     x = constant(40, (3.0, 3.05, 3.1, 3.15))
     x[10:, 2:] = (6.1, 6.15)
     r = np.zeros(40, bool)
     r[20] = True
     tr = drive(p, x, reset=r)
-    assert tr.split_confirmed[10:].all() and not tr.split_suspected.any()
-    assert not tr.valid[20].any() and tr.quality[20] == 0
+    assert tr.split_confirmed[10:20].all() and tr.split_confirmed[21:].all()
+    assert not tr.split_confirmed[20] and tr.split_suspected[20]
+    assert not tr.split_suspected[:20].any() and not tr.split_suspected[21:].any()
+    assert tr.valid[20].all() and not tr.valid[21:].any() and tr.quality[20] == 0
     assert (tr.voted[10:] == tr.voted[9]).all()
 
 

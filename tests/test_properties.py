@@ -86,10 +86,9 @@ def test_reset_restores_every_validity_but_flagged(case):
     _, outs = _run(p, sc)
     for k, o in enumerate(outs):
         if sc.resets[k]:
-            # a split still standing is found again at once (R-D-13): confirmed in the
-            # Reset cycle itself when its persistence is 0 cycles
-            again = bool(o.split_confirmed[0])
-            assert not again or p.derived.split_cycles == 0, f"cycle {k}"
-            assert (o.valid[0] | o.flagged[0] | again).all(), f"cycle {k}"
+            # a split still standing is suspected again (R-D-13), never confirmed while
+            # Reset is 1, whatever its persistence (2.3.5)
+            assert not o.split_confirmed[0], f"cycle {k}"
+            assert (o.valid[0] | o.flagged[0]).all(), f"cycle {k}"
             assert not o.inst[0].any()
             assert o.faded[0] == o.voted[0]

@@ -237,6 +237,37 @@ def test_no_instantaneous_miscompare_with_two_or_fewer_valid(n_valid):
     assert tr.used[20, 0], "the divergent signal stays in the vote"
 
 
+@req("R-2.3.2-2", "R-2.3.2-5", "R-2.3.4-6", "R-D-4")
+def test_possible_oscillation_counts_as_valid_for_the_instantaneous_miscompare():
+    """2.3.2: the instantaneous miscompare "is disabled when there are only two or less
+    valid signals", and "the divergent signal is removed from the voted value
+    calculation in that execution cycle". 2.3.4: before the confirmation "this time
+    frame works as a persistence to declare an oscillatory fault": a possible
+    oscillatory fault is no fault yet, so its signal is one of three valid signals.
+
+    Signal 4 invalid, signal 3 possibly oscillating, a spike on signal 2: the spike
+    leaves the vote (quality 2) and the voted value stays where it was.
+    """
+    p = params(oscillation__confirm_s=0.8)
+    n = 300
+    v = np.ones((n, 4), bool)
+    v[:, 3] = False
+    x = constant(n, (3.0, 0.0, 3.2, 3.3))
+    x[:, 2] += 1.5 * np.sin(14.0 * np.arange(n) / 100)
+    k0 = int(np.argmax(_run(p, x, v).osc_possible[:, 2]))  # signal 3's own detector
+    kept = x[k0 - 1, 2]  # the last value kept for the vote (2.3.4)
+    assert kept > 3.0
+    x[:, 1] = 0.5 * 3.0 + 0.5 * kept  # between signal 1 and signal 3's kept value
+    k = k0 + 20
+    x[k, 1] += 2.5  # the spike
+    tr = _run(p, x, v)
+    assert tr.osc_possible[k0 : k + 1, 2].all() and not tr.osc[: k + 1].any()
+    assert tr.valid[k, :3].all() and not tr.valid[k, 3]
+    assert tr.inst[k, 1] and not tr.inst[k, [0, 2]].any()
+    assert tr.quality[k] == 2 and not tr.used[k, 1]
+    assert tr.voted[k] == tr.voted[k - 1] == x[0, 1], "the spike never reaches the vote"
+
+
 @req("R-2.3.2-6")
 def test_two_valid_one_miscompare_fails_both():
     p = params(miscompare__filter_tau_s=0.2)
@@ -571,6 +602,38 @@ def test_split_removed_only_by_reset_which_zeroes_the_counter():
     assert not tr.split_confirmed[400:470].any() and tr.valid[400:450].all()
     k = 400 + int(np.argmax(tr.split_confirmed[400:]))
     assert (k - 450) / 100 == pytest.approx(0.2, abs=0.015), "the counter starts from zero"
+
+
+@req("R-2.3.5-5", "R-2.4-4", "R-D-13")
+@pytest.mark.parametrize("persistence_s", [0.0, 0.05])
+def test_held_reset_removes_a_standing_split_whatever_the_persistence(persistence_s):
+    """2.3.5: "the Reset signal is used to remove the 2 by 2 split fault indication".
+    2.4: Reset "causes the consolidated validities of all signals to be restored".
+
+    No exception for a persistence of 0: in every cycle a held Reset is active the
+    split is not confirmed and the four signals are valid; the split still standing is
+    suspected (the voted value held, never the median of the two pairs) and is
+    confirmed again after the Reset once its persistence has run.
+    """
+    p = params(split__persistence_s=persistence_s)
+    n_split = round(persistence_s * 100)
+    n = 80
+    x = constant(n, (3.0, 3.05, 3.1, 3.15))
+    x[10:, 2:] = (6.1, 6.15)
+    r = np.zeros(n, bool)
+    r[30:40] = True  # held for 10 cycles
+    tr = _run(p, x, reset=r)
+    held = 0.5 * 3.05 + 0.5 * 3.1
+    assert tr.split_confirmed[10 + n_split : 30].all() and not tr.valid[10 + n_split : 30].any()
+    assert not tr.split_confirmed[30:40].any(), "Reset removes the indication"
+    assert tr.valid[30:40].all(), "and restores every validity"
+    assert tr.split_suspected[30:40].all(), "the split still stands: suspected"
+    # the counter restarts in every Reset cycle; the last one (39) counts 1
+    k = 40 + int(np.argmax(tr.split_confirmed[40:]))
+    assert k == max(40, 39 + n_split)  # counted from cycle 39: confirmed in 39 + n
+    assert tr.split_confirmed[k:].all() and not tr.valid[k:].any()
+    assert (tr.quality[10:] == 0).all() and (tr.voted[10:] == held).all()
+    assert not np.isclose(tr.voted, 0.5 * 3.1 + 0.5 * 6.1).any(), "no mid-gap value"
 
 
 # -- 2.4 consolidation -------------------------------------------------------------------------

@@ -774,10 +774,12 @@ def test_no_split_while_one_of_the_four_is_still_healing():
     assert not tr.split_suspected.any() and not tr.split_confirmed.any()
 
 
-@req("R-D-4", "R-2.3.4-9")
-def test_a_possibly_oscillating_signal_is_no_candidate_of_the_instantaneous_miscompare():
-    """R-D-4: candidates have no oscillatory indication, also a possible one: while its
-    fault is possible, an oscillating signal far from the vote is not taken out by it."""
+@req("R-D-4", "R-2.3.2-1", "R-2.3.4-9")
+def test_a_possibly_oscillating_signal_is_a_candidate_of_the_instantaneous_miscompare():
+    """R-D-4: a possible oscillatory fault is no fault (2.3.4), so the signal is checked
+    like every valid one, with its value of this cycle (2.3.2 compares "the value of each
+    signal in the current execution cycle"): far from the vote it leaves that cycle's
+    vote, and it stays valid; near it, it votes with its kept last value."""
     p = params(miscompare__instant_threshold=1.0)
     n = 400
     x = constant(n, (3.0, 3.0, 3.0, 3.0))
@@ -785,9 +787,10 @@ def test_a_possibly_oscillating_signal_is_no_candidate_of_the_instantaneous_misc
     tr = drive(p, x)
     poss = tr.osc_possible[:, 1]
     far = np.abs(x[:, 1] - np.r_[0.0, tr.voted[:-1]]) > 1.0
-    assert (poss & far).sum() > 10
-    assert not tr.inst[poss, 1].any()
-    assert tr.inst[~poss & far, 1].any(), "before its possible fault it is taken out"
+    assert (poss & far).sum() > 10 and (poss & ~far).sum() > 10
+    assert (tr.inst[poss, 1] == far[poss]).all()
+    assert tr.valid[poss].all() and (tr.used[poss, 1] == ~far[poss]).all()
+    assert (tr.voted[poss] == 3.0).all()
 
 
 @req("R-D-15", "R-D-11", "R-2.5-1")

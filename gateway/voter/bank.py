@@ -519,7 +519,8 @@ class VoterBank:
         if bad_any:
             candidates = candidates & ~bad
         if osc_any:
-            candidates = candidates & ~(osc_conf | osc_poss)
+            # a possible oscillatory fault is no fault yet (2.3.4): still a valid signal
+            candidates = candidates & ~osc_conf
         if any_split:
             candidates = candidates & ~split_any
         enabled = self._primed if r is None else self._primed & ~r

@@ -13,9 +13,11 @@ partner's indication clears when neither has its own indication any more,
 then it heals normally).
 
 Instantaneous: evaluated after the consolidation (it needs this cycle's valid
-set, R-D-4) for the valid signals with no flagged, range or oscillatory
-indication and no split, only while three or more of them are valid; it takes
-the signal out of this cycle's vote and declares nothing.
+set, R-D-4) for the valid signals with no flagged, range or confirmed
+oscillatory fault and no split, only while three or more of them are valid (a
+possible oscillatory fault is not a fault yet, 2.3.4: that signal counts and is
+checked like the others); it takes the signal out of this cycle's vote and
+declares nothing.
 
 Arrays are signal-major, (4, B).
 """

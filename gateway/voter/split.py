@@ -15,7 +15,8 @@ if none of the four has an oscillatory or persistent miscompare fault in this
 same cycle, and confirms it after ``persistence_s``. Meanwhile the voted value
 is held (:mod:`gateway.voter.vote`). A confirmed split fails all four signals
 and is never healed: only Reset clears it, and its counter (2.3.5, 2.4, R-D-6);
-a split still standing in the Reset cycle is suspected again at once.
+a split still standing in a Reset cycle is suspected again at once, and
+confirmed only once Reset is 0 again (at once then with a persistence of 0).
 
 Arrays are signal-major, (4, B); results are per lane, (B,).
 """
@@ -55,10 +56,15 @@ def persistence(
 
     ``confirmed`` is the previous cycle's, already cleared where Reset is 1.
     Reset zeroes the counter first; a scenario still standing is then counted
-    (suspected again, the voted value held) in the Reset cycle itself.
+    (suspected again, the voted value held) in the Reset cycle itself, but not
+    confirmed in it, whatever the persistence: Reset removes the indication in
+    every cycle it is active (2.3.5, 2.4).
     """
     if reset is not None:
         counter = np.where(reset, 0, counter)
     counter = np.where(cond, counter + 1, 0)
-    confirmed = confirmed | (cond & (counter > cycles))
+    due = cond & (counter > cycles)
+    if reset is not None:
+        due = due & ~reset
+    confirmed = confirmed | due
     return cond & ~confirmed, confirmed, counter
