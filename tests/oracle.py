@@ -378,10 +378,7 @@ class OracleVoter:
         A possible oscillatory fault is not a fault (2.3.4): that signal is one of them.
         """
         cand = [
-            valid[i]
-            and not (flagged[i] or rng[i] or osc[i])
-            and not suspected
-            and not confirmed
+            valid[i] and not (flagged[i] or rng[i] or osc[i]) and not suspected and not confirmed
             for i in range(N_SIGNALS)
         ]
         if reset or not self.primed or sum(cand) < 3:
@@ -484,9 +481,7 @@ class OracleVoter:
         ]
         valid = self._consolidation(fault, reset)
         # 8. instantaneous miscompare
-        inst = self._instantaneous_miscompare(
-            valid, flagged, rng, osc, suspected, confirmed, reset
-        )
+        inst = self._instantaneous_miscompare(valid, flagged, rng, osc, suspected, confirmed, reset)
         # 9. vote
         used, voted, quality, newly_primed = self._vote(valid, inst, possible, suspected, confirmed)
         # 10. fading
