@@ -3,22 +3,33 @@
 # vcan, run the command, hand its exit code and files back through the shared OUT dir.
 #
 #   guest.sh OUT IFACE COMMAND...     (COMMAND's "python" is the unpacked interpreter)
+#
+# What it is doing goes to OUT/progress, one line per stage (and, from the bench's
+# conftest, per test), which the host prints as it comes: the VM's console does not
+# reach the host on every machine. The command's exit code is written to OUT/rc as soon
+# as the command ends, before the tests' files are copied back, so that a host whose
+# timeout fires during the copy still has the result.
 set -u
 OUT=$1
 IFACE=$2
 shift 2
 Q=/run/quadvote
+P="$OUT/progress"
 now() { date +%s.%N; }
-
 t0=$(now)
-mkdir -p "$Q" && mount -t tmpfs -o size=1500m quadvote "$Q" || exit 1
-tar -xf "$OUT/stage.tar" -C "$Q" || { echo "guest: cannot unpack the runtime"; exit 1; }
+say() { awk -v a="$t0" -v b="$(now)" -v m="$*" 'BEGIN { printf "[guest %4.0f s] %s\n", b - a, m }' >>"$P"; }
+
+say "booted; unpacking the runtime ($(du -m "$OUT/stage.tar" | cut -f1) MiB) into a tmpfs"
+mkdir -p "$Q" && mount -t tmpfs -o size=1500m quadvote "$Q" || { say "cannot mount a tmpfs"; exit 1; }
+tar -xf "$OUT/stage.tar" -C "$Q" || { say "cannot unpack the runtime"; exit 1; }
 t1=$(now)
-modprobe vcan && modprobe can-gw || { echo "guest: modprobe vcan/can-gw failed"; exit 1; }
-ip link add dev "$IFACE" type vcan && ip link set up "$IFACE" || exit 1
+say "unpacked; bringing up $IFACE (modprobe vcan, can-gw)"
+modprobe vcan && modprobe can-gw || { say "modprobe vcan/can-gw failed"; exit 1; }
+ip link add dev "$IFACE" type vcan && ip link set up "$IFACE" || { say "no $IFACE"; exit 1; }
 
 export PATH="$Q/py/bin:$PATH" LD_LIBRARY_PATH="$Q/py/lib" PYTHONPATH="$Q/repo" \
-    QV_VCAN="$IFACE" QV_IN_VM=1 HOME="$Q/home" TMPDIR="$Q/tmp"
+    QV_VCAN="$IFACE" QV_IN_VM=1 HOME="$Q/home" TMPDIR="$Q/tmp" QV_BENCH_PROGRESS="$P" \
+    PYTHONUNBUFFERED=1
 unset PYTHONDONTWRITEBYTECODE  # compile once into the tmpfs, not on every import
 mkdir -p "$HOME" "$TMPDIR"
 cd "$Q/repo" || exit 1
@@ -31,13 +42,17 @@ if [ "${args[1]:-}" = -m ] && [ "${args[2]:-}" = pytest ]; then
     args+=("--basetemp=$Q/tmp/pytest" "--junitxml=$OUT/junit.xml")
 fi
 t2=$(now)
-"${args[@]}" 2>&1 | tee "$OUT/pytest.log"
-rc=${PIPESTATUS[0]}
+say "running: $*"
+"${args[@]}" >"$OUT/pytest.log" 2>&1
+rc=$?
 t3=$(now)
+echo "$rc" >"$OUT/rc"
+awk -v a="$t0" -v b="$t1" -v c="$t2" -v d="$t3" 'BEGIN {
+    printf "unpack %.0f s, vcan up %.0f s, command %.0f s\n", b - a, c - b, d - c }' >"$OUT/timing"
+say "the command exited $rc; copying the tests' files back"
 # the tests' files (captures, daemon logs, records); tar leaves the notify sockets out
 if [ -d "$Q/tmp/pytest" ]; then
     mkdir -p "$OUT/files" && tar -C "$Q/tmp/pytest" -cf - . 2>/dev/null | tar -C "$OUT/files" -xf -
 fi
-awk -v a="$t0" -v b="$t1" -v c="$t2" -v d="$t3" 'BEGIN {
-    printf "unpack %.0f s, vcan up %.0f s, command %.0f s\n", b - a, c - b, d - c }' >"$OUT/timing"
-echo "$rc" >"$OUT/rc"
+say "done"
+touch "$OUT/copied"

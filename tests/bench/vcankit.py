@@ -38,6 +38,8 @@ PERIOD = 1.0 / RATE_HZ
 OTHER_NODE = ("nice", "-n", "19")
 #: a frame of the sensor rig, not watched by the gateway: marks a log's start and end
 MARK_ID = 0x7F0
+#: the heartbeat (QV_Status) and health (QV_Health) frames' ids in the bench config
+STATUS_ID, HEALTH_ID = 0x3F0, 0x3F2
 
 
 def missing() -> str | None:
@@ -125,13 +127,21 @@ class Cycle:
 
 
 def write_log(
-    path: Path, cycles: Iterable[Cycle], config: Any, db: Any, mark: int = MARK_ID
+    path: Path,
+    cycles: Iterable[Cycle],
+    config: Any,
+    db: Any,
+    mark: int = MARK_ID,
+    tag: int | None = None,
 ) -> int:
     """A candump log of the cycles, ``PERIOD`` apart, framed by two ``mark`` frames.
 
     The closing mark is one period after the last cycle, so a log played in a
-    loop (``canplayer -l i``) keeps its period across the seam. Returns the
-    number of cycles written.
+    loop (``canplayer -l i``) keeps its period across the seam. With ``tag``, each
+    cycle's frames are followed by a frame of that (unwatched) id carrying the
+    cycle's index (2 bytes, little-endian), so that a capture tells which cycle was
+    the newest at each of the daemon's steps (:func:`rows_at`). Returns the number
+    of cycles written.
     """
     from gateway.canbus.codec import InputEncoder
 
@@ -149,6 +159,8 @@ def write_log(
         for msg in frames:
             if keep is None or msg.arbitration_id in keep:
                 lines.append(f"({t:.6f}) {IFACE} {msg.arbitration_id:03X}#{bytes(msg.data).hex()}")
+        if tag is not None:
+            lines.append(f"({t:.6f}) {IFACE} {tag:03X}#{(k & 0xFFFF).to_bytes(2, 'little').hex()}")
         n = k + 1
     lines.append(f"({0.001 + n * PERIOD:.6f}) {IFACE} {mark:03X}#02")
     path.write_text("\n".join(lines) + "\n")
@@ -244,8 +256,27 @@ class Notify:
         self.sock.close()
 
 
-#: the daemon's start-up in the VM: Python, numpy, cantools and the DBC on a TCG CPU
-START_TIMEOUT_S = 120.0
+#: how much of its own CPU time the daemon may take to become ready (or to finish a
+#: reload): in the VM, Python, numpy, cantools and the DBC on a TCG CPU take about 10 s
+#: of it. Counted in the daemon's CPU seconds, not the wall's: a guest starved by a
+#: loaded host gives it fewer of them per second, which makes the start slower, not a
+#: failure. A daemon that used this much CPU without saying READY=1 is broken anywhere.
+START_CPU_S = 120.0
+#: the wall-clock guard on the same waits, for a daemon that is blocked (no CPU used)
+#: forever; no loaded host stretches a 10 s start to this
+HANG_S = 900.0
+#: the daemon's steps a wait on the capture may take at most before it is a failure,
+#: when the wait does not say otherwise; and how long no heartbeat at all is a hang
+STALL_S = 120.0
+
+
+def cpu_seconds(pid: int) -> float:
+    """The process's user + system CPU time (``/proc/<pid>/stat``), 0 once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (FileNotFoundError, ProcessLookupError):
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 class Daemon(Proc):
@@ -264,10 +295,29 @@ class Daemon(Proc):
             cwd=str(ROOT),
         )
         try:
-            self.notify.wait_for("READY=1", START_TIMEOUT_S)
-        except AssertionError:
+            self.wait_notify("READY=1")
+        except AssertionError as exc:
             self.stop(signal.SIGKILL)
-            raise AssertionError(f"the daemon never became ready:\n{self.text()}") from None
+            raise AssertionError(f"the daemon never became ready: {exc}\n{self.text()}") from None
+
+    def wait_notify(self, prefix: str, start: int = 0, contains: str = "") -> str:
+        """The first notify message from index ``start`` on with a line starting ``prefix``
+        (and containing ``contains``),
+        waited for as long as the daemon lives and has used less than ``START_CPU_S`` of
+        CPU since the wait began (and ``HANG_S`` of wall time, for a blocked one)."""
+        cpu0, t0 = cpu_seconds(self.pid), time.monotonic()
+        while True:
+            for text in self.notify.seen[start:]:
+                if any(line.startswith(prefix) and contains in line for line in text.splitlines()):
+                    return text
+            if not self.alive():
+                raise AssertionError(f"the daemon exited ({self.proc.returncode}) before {prefix}")
+            used = cpu_seconds(self.pid) - cpu0
+            if used > START_CPU_S:
+                raise AssertionError(f"no {prefix} after {used:.0f} s of the daemon's own CPU")
+            if time.monotonic() - t0 > HANG_S:
+                raise AssertionError(f"no {prefix} in {HANG_S:.0f} s ({used:.0f} s of its CPU)")
+            time.sleep(0.2)
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 30.0) -> int:
         rc = super().stop(sig, timeout)
@@ -320,18 +370,40 @@ class Capture(Proc):
         self._seen.extend(parse_log(data[:cut].decode()))
         return self._seen
 
-    def wait_for(self, pred: Callable[[Frame], bool], timeout: float, after: float = 0.0) -> Frame:
-        """The first captured frame after wall time ``after`` for which ``pred`` holds."""
-        end = time.monotonic() + timeout
-        start = 0
-        while time.monotonic() < end:
+    def wait_for(
+        self, pred: Callable[[Frame], bool], steps: int, after: float = 0.0, what: str = ""
+    ) -> Frame:
+        """The first captured frame after wall time ``after`` for which ``pred`` holds,
+        within ``steps`` of the daemon's steps (its heartbeats, ``QV_Status``) after the
+        wait began: a slow guest makes the wait longer, not a failure. A capture without
+        any heartbeat for ``STALL_S`` is a failure (a daemon that stopped stepping, or is
+        gone)."""
+        start, beats, last_beat = len(self.frames()), 0, time.monotonic()
+        while True:
             frames = self.frames()
             for f in frames[start:]:
                 if f.t >= after and pred(f):
                     return f
+                if f.msg.arbitration_id == STATUS_ID and not f.msg.is_extended_id:
+                    beats += 1
+                    last_beat = time.monotonic()
             start = len(frames)
-            time.sleep(0.5)
-        raise AssertionError(f"no such frame on {IFACE} within {timeout} s")
+            if beats > steps:
+                raise AssertionError(f"no {what or 'such frame'} within {steps} daemon steps")
+            if time.monotonic() - last_beat > STALL_S:
+                raise AssertionError(f"no daemon heartbeat for {STALL_S:.0f} s")
+            time.sleep(0.3)
+
+    def wait_steps(self, steps: int) -> None:
+        """Until the daemon has taken ``steps`` more steps (heartbeats in the capture)."""
+        n = [0]
+
+        def count(f: Frame) -> bool:
+            if f.msg.arbitration_id == STATUS_ID and not f.msg.is_extended_id:
+                n[0] += 1
+            return n[0] >= steps
+
+        self.wait_for(count, steps, what=f"{steps} heartbeats")
 
 
 def parse_log(text: str) -> list[Frame]:
@@ -469,3 +541,121 @@ def events(config: Any, db: Any, steps: Sequence[Sequence[bytes]]) -> list[tuple
                     out.append((k, name, value))
                     prev[name] = value
     return out
+
+
+# --------------------------------------------------------------------------- the daemon's steps
+
+
+@dataclass(frozen=True)
+class Beat:
+    """One step of the daemon as its heartbeat (``QV_Status``) and the health frame
+    right after it (``QV_Health``) report it: the bench's clock. Counters since start."""
+
+    t: float  # the heartbeat's capture time
+    steps: int  # QV_Cycle, unwrapped: the daemon's steps so far
+    overruns: int
+    late: int
+    skipped: int  # QV_SkippedDeadlines: slots skipped after overruns
+    backlog: int  # QV_BacklogCycles: cycles that ended with frames still queued
+    shed: int
+
+    @property
+    def slot(self) -> int:
+        """The slot of the daemon's grid this step was in (steps plus skipped slots)."""
+        return self.steps + self.skipped
+
+
+def beats(db: Any, frames: Sequence[Frame]) -> list[Beat]:
+    """The daemon's steps in a capture, in order (QV_Cycle unwrapped past 65535)."""
+    status = db.get_message_by_name("QV_Status")
+    health = db.get_message_by_name("QV_Health")
+    out: list[Beat] = []
+    pending: tuple[float, dict[str, float]] | None = None
+    wraps, last = 0, -1
+    for f in frames:
+        m = f.msg
+        if m.is_extended_id or m.is_error_frame or m.is_remote_frame:
+            continue
+        if m.arbitration_id == status.frame_id:
+            pending = (f.t, status.decode(bytes(m.data), decode_choices=False))
+        elif m.arbitration_id == health.frame_id and pending is not None:
+            t, s = pending
+            h = health.decode(bytes(m.data), decode_choices=False)
+            cycle = int(s["QV_Cycle"])
+            if cycle < last:
+                wraps += 1
+            last = cycle
+            out.append(
+                Beat(
+                    t,
+                    cycle + wraps * 65536,
+                    int(s["QV_Overruns"]),
+                    int(s["QV_LateCycles"]),
+                    int(h["QV_SkippedDeadlines"]),
+                    int(h["QV_BacklogCycles"]),
+                    int(h["QV_FramesShed"]),
+                )
+            )
+            pending = None
+    return out
+
+
+def heartbeats(frames: Sequence[Frame]) -> int:
+    """How many heartbeats a capture has (cheap: nothing decoded)."""
+    return sum(f.msg.arbitration_id == STATUS_ID and not f.msg.is_extended_id for f in frames)
+
+
+def beat_after(bs: Sequence[Beat], t: float) -> Beat:
+    """The first step reported at or after capture time ``t``."""
+    for b in bs:
+        if b.t >= t:
+            return b
+    raise AssertionError(f"no heartbeat after t={t:.3f}")
+
+
+def between(bs: Sequence[Beat], t0: float, t1: float) -> list[Beat]:
+    return [b for b in bs if t0 <= b.t <= t1]
+
+
+#: the share of skipped deadlines at which the daemon itself warns that it cannot hold
+#: its rate (gateway.daemon.loop's rate check): past it, a window is not judged
+def _rate_fraction() -> float:
+    from gateway.daemon.loop import RATE_SKIPPED_FRACTION
+
+    return RATE_SKIPPED_FRACTION
+
+
+def judge(window: Sequence[Beat], what: str) -> tuple[int, int]:
+    """(skipped deadlines, cycles with a backlog) of the daemon over ``window``; fails,
+    saying so, when the daemon's own counters show that it did not keep its rate there
+    (more skipped deadlines than its own rate check allows, or saturated counters): no
+    bound on steps can then say whether ``what`` is right."""
+    if len(window) < 2:
+        raise AssertionError(f"cannot judge {what}: {len(window)} heartbeats in its window")
+    a, b = window[0], window[-1]
+    if max(b.skipped, b.backlog, b.overruns) >= 255:
+        raise AssertionError(
+            f"cannot judge {what}: the daemon's counters saturated (skipped {b.skipped}, "
+            f"backlog {b.backlog}, overruns {b.overruns}): it could not keep its rate"
+        )
+    slots = b.slot - a.slot
+    skipped = b.skipped - a.skipped
+    if skipped > _rate_fraction() * slots:
+        raise AssertionError(
+            f"cannot judge {what}: the daemon could not keep {RATE_HZ:g} Hz here: it skipped "
+            f"{skipped} of {slots} deadlines (QV_SkippedDeadlines), {b.overruns - a.overruns} "
+            f"overruns, more than its own rate check's {_rate_fraction():.0%}"
+        )
+    return skipped, b.backlog - a.backlog
+
+
+def rows_at(frames: Sequence[Frame], tag: int, until: float) -> int:
+    """The newest cycle index a :func:`write_log` ``tag`` frame carried up to ``until``
+    (-1: none yet)."""
+    row = -1
+    for f in frames:
+        if f.t > until:
+            break
+        if f.msg.arbitration_id == tag and not f.msg.is_extended_id and len(f.msg.data) == 2:
+            row = int.from_bytes(bytes(f.msg.data), "little")
+    return row
