@@ -24,6 +24,7 @@ not the microseconds.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import subprocess
 import sys
@@ -92,7 +93,14 @@ def cost(cycles: int) -> int:
 
 
 def stats(x: np.ndarray) -> tuple[float, float, float]:
+    if not len(x):
+        return math.nan, math.nan, math.nan
     return float(np.percentile(x, 50)), float(np.percentile(x, 99)), float(x.max())
+
+
+#: below this share of the cycles' samples the figures are printed marked INCOMPLETE,
+#: and the exit code is 1: a run that lost a tenth of its samples measured something else
+COMPLETE = 0.9
 
 
 def main() -> int:
@@ -152,17 +160,26 @@ def main() -> int:
             floor.append(f.t - probe_t)
             probe_t = None
     g, fl = np.array(gw), np.array(floor)
-    if len(g) < 0.9 * args.cycles or len(fl) < 0.9 * args.cycles:
-        print(f"error: too few samples: {len(g)} votes, {len(fl)} forwards for {args.cycles}")
-        return 1
+    complete = len(g) >= COMPLETE * args.cycles and len(fl) >= COMPLETE * args.cycles
     gs, fs = stats(g), stats(fl)
     where = "QEMU TCG guest" if os.environ.get("QV_IN_VM") else "this host"
-    print(f"bench/vcan.py: {args.cycles} cycles at 5 Hz, frame mode, on {where}")
+    mark = "" if complete else " -- INCOMPLETE"
+    print(f"bench/vcan.py: {args.cycles} cycles at 5 Hz, frame mode, on {where}{mark}")
     print(f"{'':26}{'p50':>10}{'p99':>10}{'max':>10}   (ms, candump timestamps)")
     print(f"{'gateway (last in -> vote)':26}" + "".join(f"{x * 1e3:10.3f}" for x in gs))
     print(f"{'cangw (floor)':26}" + "".join(f"{x * 1e3:10.3f}" for x in fs))
-    print(f"{'ratio':26}" + "".join(f"{a / b:10.1f}" for a, b in zip(gs, fs, strict=True)))
-    print(f"samples: {len(g)} votes, {len(fl)} forwards; files in {tmp}")
+    print(
+        f"{'ratio':26}"
+        + "".join(f"{a / b if b else math.nan:10.1f}" for a, b in zip(gs, fs, strict=True))
+    )
+    print(f"samples: {len(g)} votes, {len(fl)} forwards of {args.cycles} cycles; files in {tmp}")
+    if not complete:
+        print(
+            f"INCOMPLETE: fewer than {COMPLETE:.0%} of the cycles gave a sample "
+            f"({len(g)} votes, {len(fl)} forwards of {args.cycles}): the figures above are "
+            "of the samples that arrived, not of the run"
+        )
+        return 1
     return 0
 
 

@@ -20,12 +20,15 @@ _T0 = time.monotonic()
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     reason = vcankit.missing()
     if reason is None:
-        _progress(f"collected {len(items)} tests")
         return
     skip = pytest.mark.skip(reason=f"no vcan here: {reason}; tests/bench/run boots a VM with one")
     for item in items:
         if item.get_closest_marker("vcan") is not None:
             item.add_marker(skip)
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    _progress(f"{len(session.items)} tests to run")
 
 
 def _progress(text: str) -> None:
@@ -43,3 +46,7 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
     if report.when == "call" or report.outcome != "passed":
         name = report.nodeid.rsplit("::", 1)[-1]
         _progress(f"{report.outcome.upper()} {name} ({report.when}, {report.duration:.0f} s)")
+        if report.failed:  # why, at once: the full report comes with pytest's summary
+            why = [line for line in report.longreprtext.splitlines() if line.startswith("E ")]
+            for line in why[:6]:
+                _progress(f"    {line[:300]}")

@@ -187,7 +187,11 @@ def test_paper_scenario_played_in(cfg: tuple[Any, Any], paper_timer: dict) -> No
     config, db = cfg
     frames, t0 = paper_timer["frames"], paper_timer["t0"]
     n_rows = round(PAPER_S * vk.RATE_HZ)
-    steps = [v for v in voted_rows(db, frames, t0) if v[1] < n_rows]
+    # the steps up to the first that had the scenario's last row (after it the sensors
+    # are silent, and time out)
+    voted = voted_rows(db, frames, t0)
+    end = next((k for k, v in enumerate(voted) if v[1] >= n_rows - 1), len(voted) - 1)
+    steps = voted[: end + 1]
     bs = vk.beats(db, frames)
     window = [b for b in bs if steps[0][0] <= b.steps <= steps[-1][0]]
     skipped, backlog = vk.judge(window, "the paper scenario's event times")
@@ -271,14 +275,22 @@ def test_live_equals_replay_in_timer_mode_within_one_cycle(
         assert all(abs(x[0] - y[0]) <= 1 for x, y in zip(a, b, strict=True)), (name, a, b)
 
 
+#: steady cycles the frame-mode log begins with: the daemon's first step may come on a
+#: partial cycle (a daemon that read its first frames late, on a starved CPU, has
+#: stopped expecting the lanes it never heard), which the voter heals in healing_s
+#: (10 s) and its filters forget in a few tau (2 s); 20 s, then the compared scenario
+LEAD_IN_CYCLES = 100
+
+
 def test_live_equals_replay_in_frame_mode_exactly(cfg: tuple[Any, Any], tmp_path: Path) -> None:
     # Frame mode steps on the frame that completes a cycle's samples: the offline
     # pipeline, fed the captured input frames and stepped by the same rule, gives
     # every output frame, counters included (nothing depends on where a deadline
-    # falls while the sensors send every cycle).
+    # falls while the sensors send every cycle), from the scenario's first cycle on.
     config, db = cfg
     log = tmp_path / "paper.log"
-    vk.write_log(log, paper_cycles(config, 25.0), config, db)
+    cycles = steady_cycle(config) * (LEAD_IN_CYCLES // STEADY_CYCLES)
+    vk.write_log(log, [*cycles, *paper_cycles(config, 25.0)], config, db, tag=PAPER_TAG)
     with vk.bench(tmp_path) as procs:
         daemon = vk.Daemon(vk.config_vm(tmp_path, mode="frame"), tmp_path)
         procs.append(daemon)
@@ -288,8 +300,16 @@ def test_live_equals_replay_in_frame_mode_exactly(cfg: tuple[Any, Any], tmp_path
         daemon.stop()  # before the sensors' silence reaches a timeout: no timing at the edge
         frames = procs[0].frames()
     live, offline = vk.replay(config, db, frames, mode="frame")
-    assert len(live) >= 0.9 * 25 * vk.RATE_HZ
-    assert live == offline
+    vote = db.get_message_by_name("AOA_Vote").frame_id
+    t_scenario = next(
+        f.t
+        for f in frames
+        if f.msg.arbitration_id == PAPER_TAG
+        and bytes(f.msg.data) == LEAD_IN_CYCLES.to_bytes(2, "little")
+    )
+    k0 = sum(f.msg.arbitration_id == vote and f.t < t_scenario for f in frames)
+    assert len(live) - k0 >= 0.9 * 25 * vk.RATE_HZ, (len(live), k0)
+    assert live[k0:] == offline[k0:]
     assert "frame mode" in daemon.text()
 
 
