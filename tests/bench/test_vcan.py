@@ -308,6 +308,15 @@ def test_live_equals_replay_in_frame_mode_exactly(cfg: tuple[Any, Any], tmp_path
         and bytes(f.msg.data) == LEAD_IN_CYCLES.to_bytes(2, "little")
     )
     k0 = sum(f.msg.arbitration_id == vote and f.t < t_scenario for f in frames)
+    # exact only where the daemon stepped in every slot: the replay steps in each slot
+    # of its grid, and a slot the daemon skipped would be an offline step more
+    bs = [b for b in vk.beats(db, frames) if b.t >= t_scenario]
+    vk.judge(bs, "frame mode's steps against the replay")
+    if bs[-1].skipped != bs[0].skipped:
+        raise AssertionError(
+            f"cannot judge frame mode's steps against the replay exactly: the daemon skipped "
+            f"{bs[-1].skipped - bs[0].skipped} deadlines in the scenario (QV_SkippedDeadlines)"
+        )
     assert len(live) - k0 >= 0.9 * 25 * vk.RATE_HZ, (len(live), k0)
     assert live[k0:] == offline[k0:]
     assert "frame mode" in daemon.text()
@@ -407,7 +416,10 @@ def test_a_sensor_unplugged_and_back(cfg: tuple[Any, Any], tmp_path: Path) -> No
     # in the daemon's steps: the step after lane 2's last frame, the step that shows its
     # validity 0; the voter counts from the first step the lane is invalid, which is the
     # first step more than timeout_s (3 cycles) after its last frame
-    vote_steps = [(vk.beat_after(bs, t), d) for t, d in aoa(db, frames, since=last)]
+    # (the votes the capture has the heartbeat of: it may end between the two)
+    vote_steps = [
+        (vk.beat_after(bs, t), d) for t, d in aoa(db, frames, since=last) if t <= bs[-1].t
+    ]
     s_last = vote_steps[0][0]
     s_lost = next(b for b, d in vote_steps if d["AOA_Valid2"] == 0)
     skipped, backlog = vk.judge([b for b in bs if s_last.t <= b.t <= s_lost.t], "lane 2's loss")
@@ -421,7 +433,7 @@ def test_a_sensor_unplugged_and_back(cfg: tuple[Any, Any], tmp_path: Path) -> No
     assert expected - skipped <= taken <= expected + 2 + backlog, seen
     after_lost = [d for b, d in vote_steps if b.steps > s_lost.steps]
     assert all(d["AOA_Quality"] == 3 for d in after_lost[:39])
-    after = [(vk.beat_after(bs, t), d) for t, d in aoa(db, frames, since=first)]
+    after = [(vk.beat_after(bs, t), d) for t, d in aoa(db, frames, since=first) if t <= bs[-1].t]
     s_first = after[0][0]
     s_back = next(b for b, d in after if d["AOA_Valid2"] == 1)
     skipped, backlog = vk.judge([b for b in bs if s_first.t <= b.t <= s_back.t], "lane 2's healing")

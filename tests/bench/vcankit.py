@@ -256,27 +256,14 @@ class Notify:
         self.sock.close()
 
 
-#: how much of its own CPU time the daemon may take to become ready (or to finish a
-#: reload): in the VM, Python, numpy, cantools and the DBC on a TCG CPU take about 10 s
-#: of it. Counted in the daemon's CPU seconds, not the wall's: a guest starved by a
-#: loaded host gives it fewer of them per second, which makes the start slower, not a
-#: failure. A daemon that used this much CPU without saying READY=1 is broken anywhere.
-START_CPU_S = 120.0
-#: the wall-clock guard on the same waits, for a daemon that is blocked (no CPU used)
-#: forever; no loaded host stretches a 10 s start to this
+#: the wall-clock guard on the daemon's start and reloads: a hang guard only. Not the
+#: daemon's own CPU time: a TCG guest has no steal time, so a process that is runnable
+#: while the host does not run the guest is charged CPU it never had (measured at host
+#: load 12-14: a start "used" 120 s of CPU where it needs about 10 s of an idle guest's)
 HANG_S = 900.0
 #: the daemon's steps a wait on the capture may take at most before it is a failure,
 #: when the wait does not say otherwise; and how long no heartbeat at all is a hang
 STALL_S = 120.0
-
-
-def cpu_seconds(pid: int) -> float:
-    """The process's user + system CPU time (``/proc/<pid>/stat``), 0 once it is gone."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except (FileNotFoundError, ProcessLookupError):
-        return 0.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 class Daemon(Proc):
@@ -302,21 +289,17 @@ class Daemon(Proc):
 
     def wait_notify(self, prefix: str, start: int = 0, contains: str = "") -> str:
         """The first notify message from index ``start`` on with a line starting ``prefix``
-        (and containing ``contains``),
-        waited for as long as the daemon lives and has used less than ``START_CPU_S`` of
-        CPU since the wait began (and ``HANG_S`` of wall time, for a blocked one)."""
-        cpu0, t0 = cpu_seconds(self.pid), time.monotonic()
+        (and containing ``contains``), waited for as long as the daemon lives (``HANG_S``
+        at most: a hang guard, which no loaded host reaches)."""
+        t0 = time.monotonic()
         while True:
             for text in self.notify.seen[start:]:
                 if any(line.startswith(prefix) and contains in line for line in text.splitlines()):
                     return text
             if not self.alive():
                 raise AssertionError(f"the daemon exited ({self.proc.returncode}) before {prefix}")
-            used = cpu_seconds(self.pid) - cpu0
-            if used > START_CPU_S:
-                raise AssertionError(f"no {prefix} after {used:.0f} s of the daemon's own CPU")
             if time.monotonic() - t0 > HANG_S:
-                raise AssertionError(f"no {prefix} in {HANG_S:.0f} s ({used:.0f} s of its CPU)")
+                raise AssertionError(f"no {prefix} in {HANG_S:.0f} s: the daemon hangs")
             time.sleep(0.2)
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 30.0) -> int:
