@@ -45,7 +45,10 @@ def pytest_runtest_logstart(nodeid: str, location: tuple[str, int | None, str]) 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
     if report.when == "call" or report.outcome != "passed":
         name = report.nodeid.rsplit("::", 1)[-1]
-        _progress(f"{report.outcome.upper()} {name} ({report.when}, {report.duration:.0f} s)")
+        outcome = report.outcome.upper()
+        if hasattr(report, "wasxfail"):  # an expected failure, or one that passed
+            outcome = "XFAIL" if report.skipped else "XPASS"
+        _progress(f"{outcome} {name} ({report.when}, {report.duration:.0f} s)")
         if report.failed:  # why, at once: the full report comes with pytest's summary
             why = [line for line in report.longreprtext.splitlines() if line.startswith("E ")]
             for line in why[:6]:
