@@ -549,7 +549,8 @@ class Beat:
 
 
 def beats(db: Any, frames: Sequence[Frame]) -> list[Beat]:
-    """The daemon's steps in a capture, in order (QV_Cycle unwrapped past 65535)."""
+    """The daemon's steps in a capture, in order (QV_Cycle unwrapped past 65535; a
+    restarted daemon's count starts again)."""
     status = db.get_message_by_name("QV_Status")
     health = db.get_message_by_name("QV_Health")
     out: list[Beat] = []
@@ -565,8 +566,8 @@ def beats(db: Any, frames: Sequence[Frame]) -> list[Beat]:
             t, s = pending
             h = health.decode(bytes(m.data), decode_choices=False)
             cycle = int(s["QV_Cycle"])
-            if cycle < last:
-                wraps += 1
+            if cycle < last:  # wrapped past 65535, or a new daemon counting from 1
+                wraps = wraps + 1 if last - cycle > 32768 else 0
             last = cycle
             out.append(
                 Beat(
