@@ -29,6 +29,7 @@ SUBCOMMANDS: dict[str, str] = {
     "faults": "faults",
     "reset": "reset",
     "run": "run",
+    "monitor": "monitor",
     "demo": "demo",
     "simulate": "simulate",
     "play": "play",

@@ -68,6 +68,7 @@ class Screen:
     note: str = ""  # the Reset dialogue, or another message for the footer
     note_style: str = ""
     ended: str = ""  # the log ended (and how)
+    per_page: int = 1  # variables on a page, as the newest layout had it (PgUp/PgDn)
 
 
 def _num(x: float | None, width: int = 7) -> str:
@@ -270,6 +271,7 @@ def lines(view: View, screen: Screen, width: int, height: int | None) -> list[Te
         room = max(height - fixed, 2)
         per_page = max(1, min(n, room - MIN_EVENTS)) if n > room - MIN_EVENTS else max(n, 1)
         pages = max(1, -(-n // per_page))
+        screen.per_page = per_page
         page = sel // per_page
         first = page * per_page
         shown = view.variables[first : first + per_page]
