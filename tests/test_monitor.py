@@ -104,23 +104,11 @@ def runs(every_flag: Any) -> dict[str, Run]:
     out = {}
     for name in ("bias", "invalid", "dropout", "oscillation", "split", "stuck"):
         out[name] = run(every_flag, load_scenario(SCENARIOS / f"{name}.yaml"))
-    out["range"] = run(every_flag, parse_scenario(yaml.safe_load(RANGE), "<range>", ROOT))
+    # saturation.yaml saturates inside the range (a miscompare): this one above it
+    out["range"] = run(
+        every_flag, load_scenario(ROOT / "tests" / "fixtures" / "monitor_range.yaml")
+    )
     return out
-
-
-#: sensor 2 saturated above the AOA range (config/params/aoa.yaml: -30 .. 45 deg)
-RANGE = """
-description: sensor 2 above its range
-duration_s: 12
-variables:
-  AOA:
-    truth: {kind: constant, value: 3.0}
-    sensors:
-      - {offset: 0.1}
-      - faults: [{kind: saturation, start_s: 5, end_s: 8, limit: 50.0}]
-      - {offset: -0.1}
-      - {offset: 0.05}
-"""
 
 
 def _key(e: Any) -> tuple[Any, ...]:
@@ -318,7 +306,7 @@ def test_bad_frames_are_counted_and_never_break_the_view(runs: dict[str, Run]) -
     ids, error and remote frames: counted, and the view and the screen still work."""
     r = runs["bias"]
     m = r.monitor(r.origin + 10.0)
-    ids = sorted({msg.arbitration_id for msg, _ in r.frames}) + [0x7A5, 0x123]
+    ids = [*sorted({msg.arbitration_id for msg, _ in r.frames}), 0x7A5, 0x123]
     rng = random.Random(23)
     t = r.origin + 10.0
     for k in range(2000):
@@ -343,7 +331,8 @@ def test_a_wrong_dbc_shows_a_counter(tmp_path: Path, runs: dict[str, Run]) -> No
     text = BENCH_DBC.read_text()
     short = text.replace("BO_ 768 AOA_Vote: 8", "BO_ 768 AOA_Vote: 6")
     short = "\n".join(
-        x for x in short.splitlines()
+        x
+        for x in short.splitlines()
         if not any(f" AOA_{n}" in x for n in ("Flagged", "Osc", "Split", "Reset", "Counter"))
     )
     (tmp_path / "short.dbc").write_text(short)
@@ -435,25 +424,56 @@ def test_the_shared_lane_words_follow_the_role_table() -> None:
 def _replayed_log(tmp_path: Path, scenario: str = "bias") -> Path:
     """A scenario simulated and replayed: the log has the sensors' and the gateway's frames."""
     sim_log = tmp_path / f"{scenario}.blf"
-    assert main(["simulate", str(SCENARIOS / f"{scenario}.yaml"), "-c", str(BENCH_YAML),
-                 "-o", str(sim_log)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "simulate",
+                str(SCENARIOS / f"{scenario}.yaml"),
+                "-c",
+                str(BENCH_YAML),
+                "-o",
+                str(sim_log),
+            ]
+        )
+        == 0
+    )
     out = tmp_path / "out"
-    assert main(["replay", str(sim_log), "-c", str(BENCH_YAML), "-o", str(out),
-                 "--no-progress"]) == 0  # fmt: skip
+    assert (
+        main(["replay", str(sim_log), "-c", str(BENCH_YAML), "-o", str(out), "--no-progress"]) == 0
+    )
     return out / f"{scenario}.blf"
 
 
-def test_once_and_json_on_a_replayed_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_once_and_json_on_a_replayed_log(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     log = _replayed_log(tmp_path)
     capsys.readouterr()
     cfg = str(BENCH_YAML)
-    assert main(["monitor", "-c", cfg, "--log", str(log), "--speed", "200", "--once",
-                 "--width", "80"]) == 0  # fmt: skip
+    assert (
+        main(["monitor", "-c", cfg, "--log", str(log), "--speed", "200", "--once", "--width", "80"])
+        == 0
+    )
     text = capsys.readouterr().out
     assert "log ended after" in text
     assert "AOA S2 miscompare declared" in text and "AOA S2 miscompare cleared" in text
-    assert main(["monitor", "-c", cfg, "--log", str(log), "--speed", "400", "--json",
-                 "--interval", "0.02"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "monitor",
+                "-c",
+                cfg,
+                "--log",
+                str(log),
+                "--speed",
+                "400",
+                "--json",
+                "--interval",
+                "0.02",
+            ]
+        )
+        == 0
+    )
     docs = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert len(docs) >= 3 and docs[-1]["ended"].startswith("log ended")
     faults = [next(v for v in d["variables"] if v["name"] == "AOA")["faults"] for d in docs]
@@ -469,8 +489,10 @@ def test_no_terminal_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) -> 
 
 @pytest.mark.parametrize(
     ("interface", "channel", "words"),
-    [("socketcan", "vcan0", "cannot open socketcan channel vcan0"),
-     ("nosuchbus", "x", "cannot open nosuchbus channel x")],  # fmt: skip
+    [
+        ("socketcan", "vcan0", "cannot open socketcan channel vcan0"),
+        ("nosuchbus", "x", "cannot open nosuchbus channel x"),
+    ],
 )
 def test_an_interface_that_cannot_be_opened_is_a_one_line_error(
     capsys: pytest.CaptureFixture[str], interface: str, channel: str, words: str
@@ -483,15 +505,20 @@ def test_an_interface_that_cannot_be_opened_is_a_one_line_error(
             pytest.skip("this kernel has CAN sockets")
         except OSError:
             pass
-    code = main(["monitor", "-c", str(BENCH_YAML), "--interface", interface,
-                 "--channel", channel, "--json"])  # fmt: skip
+    code = main(
+        ["monitor", "-c", str(BENCH_YAML), "--interface", interface, "--channel", channel, "--json"]
+    )
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and err.startswith(f"error: {words}")
 
 
 def test_a_scenario_yaml_runs_on_any_config_variable_subset(every_flag: Any) -> None:
     """A scenario of one variable leaves the others unheard: never heard, not an error."""
-    spec = parse_scenario(yaml.safe_load("duration_s: 1\nvariables:\n  AOA: {truth: {kind: constant, value: 3.0}}\n"), "<t>", ROOT)
+    spec = parse_scenario(
+        yaml.safe_load("duration_s: 1\nvariables:\n  AOA: {truth: {kind: constant, value: 3.0}}\n"),
+        "<t>",
+        ROOT,
+    )
     r = run(every_flag, spec)
     v = r.view(r.origin + 0.5)
     assert all(lane.input_valid is None for lane in v.variable("AIRSPEED").lanes)

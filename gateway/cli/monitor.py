@@ -56,7 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--width", type=whole(40), default=100, metavar="N", help="--once: N columns (default 100)"
     )
     parser.add_argument(
-        "--socket", metavar="PATH", help="r: the gateway's local Reset socket (default: the config's)"
+        "--socket",
+        metavar="PATH",
+        help="r: the gateway's local Reset socket (default: the config's)",
     )
 
 
@@ -101,8 +103,10 @@ def run(args: argparse.Namespace) -> int:
             except KeyboardInterrupt:
                 return 0
         if args.once:
-            duration = args.duration if args.duration is not None else (
-                float("inf") if args.log is not None else 1.0
+            duration = (
+                args.duration
+                if args.duration is not None
+                else (float("inf") if args.log is not None else 1.0)
             )
             return run_once(cap, sys.stdout, duration, screen, args.width)
         socket = Path(args.socket) if args.socket else None

@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, ClassVar
 
 import can
 
@@ -191,7 +191,7 @@ def run_once(cap: Capture, out: IO[str], duration: float, screen: Screen, width:
 class _Keys:
     """The terminal's keys in cbreak mode (echo off, no line buffering), restored on exit."""
 
-    NAMES = {
+    NAMES: ClassVar[dict[bytes, str]] = {
         b"\x1b[A": "up",
         b"\x1bOA": "up",
         b"\x1b[B": "down",
@@ -274,7 +274,7 @@ class _Resetter:
             )
             return True
         self.pending = name
-        self.note = f"Reset {name} through the gateway's socket {self.path}? y: yes, any key: no"
+        self.note = f"Reset {name}? y: yes, any other key: no (the gateway's socket {self.path})"
         self.style, self.until = "reverse", float("inf")
         return True
 
@@ -367,4 +367,3 @@ def run_tui(
         return 0
     finally:
         keys.close()
-

@@ -24,7 +24,6 @@ from cantools.database.can import Database, Message
 from gateway.canbus.codec import values_decoder
 from gateway.canbus.dbc import find_message, find_signal, frame_key
 from gateway.files.config import GatewayConfig
-from gateway.voter.roles import ROLES
 
 #: one output field: (role name, lane 0..3 or None)
 Field = tuple[str, int | None]
@@ -112,10 +111,9 @@ class FrameDecoder:
         self.pages: dict[int, tuple[int, int]] = {}  # page -> (variable, lane)
         e2e = config.e2e_status
         if e2e is not None:
-            msg = find_message(db, e2e.message)
-            if msg is not None:
-                self._e2e_plan(config, msg, e2e.prefix)
-        self.ids = frozenset(self._plans)
+            page_msg = find_message(db, e2e.message)
+            if page_msg is not None:
+                self._e2e_plan(config, page_msg, e2e.prefix)
 
     def _e2e_plan(self, config: GatewayConfig, msg: Message, prefix: str) -> None:
         from gateway.canbus.e2e import E2E_PAGE_FIELDS, page_of, page_signal
@@ -153,9 +151,3 @@ class FrameDecoder:
         v, lane = where
         counts = {name: x for (name, p), x in values.items() if p == page and x is not None}
         return Decoded(kind, v, counts, lane)
-
-
-#: the output roles in table order, as (role, lane) fields
-OUTPUT_FIELDS: tuple[Field, ...] = tuple(
-    (r.name, lane) for r in ROLES for lane in ((0, 1, 2, 3) if r.lanes else (None,))
-)

@@ -59,9 +59,7 @@ class Reason:
 def flag_reasons(bit: BitOf, lane: int) -> list[Reason]:
     """The fault flags that are set for ``lane`` (0..3), then those of its variable, in the
     order of the role table."""
-    out = [
-        Reason(r.name, label(r), r.section) for r in LANE_REASONS if bit(r.name, lane)
-    ]
+    out = [Reason(r.name, label(r), r.section) for r in LANE_REASONS if bit(r.name, lane)]
     out += [Reason(r.name, label(r), r.section) for r in VARIABLE_REASONS if bit(r.name, None)]
     return out
 
@@ -127,8 +125,9 @@ def sparkline(series: Sequence[float], lo: float, hi: float) -> str:
     return "".join(out)
 
 
-def bucket(times: Sequence[float], values: Sequence[float], t0: float, t1: float, n: int
-           ) -> list[float]:
+def bucket(
+    times: Sequence[float], values: Sequence[float], t0: float, t1: float, n: int
+) -> list[float]:
     """``values`` at ``times`` (increasing) in ``n`` equal buckets of ``[t0, t1)``: each the
     newest value of its bucket, NaN for an empty one (a gap shows as a gap)."""
     out = [math.nan] * n

@@ -138,6 +138,7 @@ class GatewayView:
     #: per protected sensor: (variable, signal 1..4, newest verdict, counts per reason)
     e2e: tuple[tuple[str, int, str, dict[str, int]], ...]
     restarts: int
+    silences: int  # times it was silent and came back
 
 
 @dataclass(frozen=True)
@@ -203,7 +204,7 @@ _VARIABLE_FLAGS = frozenset(r.name for r in EVENT_ROLES if not r.lanes)
 _LANE_EVENT_ROLES = tuple(r for r in EVENT_ROLES if r.lanes)
 _VAR_EVENT_ROLES = tuple(r for r in EVENT_ROLES if not r.lanes)
 #: the output frame at power-on, as the gateway's fault events start from: all valid
-_POWER_ON = {("valid", lane): 1 for lane in range(4)}
+_POWER_ON: dict[tuple[str, int | None], int] = {("valid", lane): 1 for lane in range(4)}
 
 
 class _Series:
@@ -280,6 +281,8 @@ class Monitor:
         self._health_heard = False
         self._e2e: dict[tuple[int, int], dict[str, int]] = {}
         self._restarts = 0
+        self._silences = self._silences_before = 0
+        self._longest_silence = 0.0
         self._events: deque[Event] = deque(maxlen=EVENTS_KEPT)
         self._frames = self._n_in = self._n_out = self._n_status = 0
         self._unknown = self._error_frames = 0
@@ -372,9 +375,22 @@ class Monitor:
             if self.period_s is not None and self._hb_t > -math.inf:
                 gap = t - self._hb_t
                 if gap > SILENT_PERIODS * self.period_s:
-                    self._events.append(
-                        Event(t, "gateway", None, "heartbeat", "back", f"silent {gap:.2f} s")
-                    )
+                    self._silences += 1
+                    self._longest_silence = max(self._longest_silence, gap)
+                    detail = f"silent {gap:.2f} s"
+                    last = self._events[-1] if self._events else None
+                    if last is not None and last.kind == "heartbeat" and last.state == "back":
+                        # silences one after the other (a loaded machine): one line that
+                        # counts them, not a list that pushes the faults off the screen
+                        self._events.pop()
+                        detail += (
+                            f"; {self._silences - self._silences_before} silences in a row, "
+                            f"longest {self._longest_silence:.2f} s"
+                        )
+                    else:
+                        self._silences_before = self._silences - 1
+                        self._longest_silence = gap
+                    self._events.append(Event(t, "gateway", None, "heartbeat", "back", detail))
             old = self._hb.get("cycles")
             new = d.values.get("cycles")
             if old is not None and new is not None and int(new) < int(old):
@@ -400,7 +416,9 @@ class Monitor:
         alive = ((t - p.t_last) <= p.timeout) & ((t - p.t_valid) <= p.timeout)
         e2e_ok = p.e2e_verdict == 0
         valid_in = p.validity & alive & e2e_ok
-        variables = tuple(self._variable(v, t, valid_in, alive, e2e_ok) for v in range(len(self.names)))
+        variables = tuple(
+            self._variable(v, t, valid_in, alive, e2e_ok) for v in range(len(self.names))
+        )
         events = list(reversed(self._events))
         gw = self._gateway(t)
         if gw.silent:
@@ -490,7 +508,9 @@ class Monitor:
         for (v, lane), counts in sorted(self._e2e.items()):
             state = counts.get("state")
             verdict = (
-                REASONS[state] if state is not None and 0 <= state < len(REASONS) else "not received"
+                REASONS[state]
+                if state is not None and 0 <= state < len(REASONS)
+                else "not received"
             )
             per_reason = {k: x for k, x in counts.items() if k != "state"}
             e2e.append((self.names[v], lane + 1, verdict, per_reason))
@@ -504,6 +524,7 @@ class Monitor:
             health_heard=self._health_heard,
             e2e=tuple(e2e),
             restarts=self._restarts,
+            silences=self._silences,
         )
 
 

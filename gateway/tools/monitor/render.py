@@ -120,6 +120,8 @@ def gateway_lines(view: View, width: int) -> list[Text]:
         head.append(f"  mode {gw.mode}")
     if gw.restarts:
         head.append(f"  restarts {gw.restarts}", WARN)
+    if gw.silences:
+        head.append(f"  silences {gw.silences}", WARN)
     items = []
     for role, words in COUNTER_WORDS:
         if role in gw.counters:
@@ -199,8 +201,10 @@ def detail_lines(v: VariableView, width: int, origin: float) -> list[Text]:
     lo, hi = v.trend.range()
     span = v.trend.t1 - v.trend.t0
     lines = [head]
-    rows = [(_lane(lane, wide, 7), lane_series) for lane, lane_series in zip(
-        v.lanes, v.trend.lanes, strict=True)]
+    rows = [
+        (_lane(lane, wide, 7), lane_series)
+        for lane, lane_series in zip(v.lanes, v.trend.lanes, strict=True)
+    ]
     voted = Text("  voted " + _num(v.voted), "bold")
     rows.append((voted, v.trend.voted))
     for text, series in rows:
@@ -218,8 +222,10 @@ def detail_lines(v: VariableView, width: int, origin: float) -> list[Text]:
 def event_lines(view: View, origin: float, n: int | None) -> list[Text]:
     out = []
     for e in view.events[:n] if n is not None else view.events:
-        style = BAD if e.state in ("declared", "lost", "silent") else (
-            OK if e.state in ("cleared", "restored", "back") else WARN
+        style = (
+            BAD
+            if e.state in ("declared", "lost", "silent")
+            else (OK if e.state in ("cleared", "restored", "back") else WARN)
         )
         line = Text(f"  {e.t - origin:9.2f} s  ")
         line.append(e.words(), style)
@@ -286,7 +292,7 @@ def lines(view: View, screen: Screen, width: int, height: int | None) -> list[Te
         out.append(Text("events (newest first)", "bold"))
         out += event_lines(view, screen.origin, max(left, 0))[: max(left, 0)]
         name = view.variables[sel].name if n else ""
-        out = out[: height - 1] + [footer(view, screen, name)]
+        out = [*out[: height - 1], footer(view, screen, name)]
     for line in out:
         line.no_wrap = True
         line.truncate(width, overflow="ellipsis")
@@ -300,8 +306,11 @@ def _bus_line(view: View) -> Text:
         f"{bus.status} status), {bus.unknown} of other ids, {bus.error_frames} error frames"
     )
     if bus.bad:
-        t.append(f", {bus.bad} undecodable: " + ", ".join(
-            f"{k} {x}" for k, x in bus.undecodable.items()), BAD)
+        t.append(
+            f", {bus.bad} undecodable: "
+            + ", ".join(f"{k} {x}" for k, x in bus.undecodable.items()),
+            BAD,
+        )
     return t
 
 
@@ -311,8 +320,13 @@ def snapshot(view: View, screen: Screen, width: int = 100, color: bool = False) 
 
     buf = io.StringIO()
     console = Console(
-        file=buf, width=width, color_system="standard" if color else None, force_terminal=color,
-        highlight=False, emoji=False, legacy_windows=False,
+        file=buf,
+        width=width,
+        color_system="standard" if color else None,
+        force_terminal=color,
+        highlight=False,
+        emoji=False,
+        legacy_windows=False,
     )
     for line in lines(view, screen, width, None):
         console.print(line, soft_wrap=False, crop=True)
