@@ -17,74 +17,76 @@ they follow from:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
 
 from gateway.tools.demo.timeline import Cycle, Timeline
-from gateway.voter.roles import BY_NAME, FLAG, ROLES, Role
-
-#: the flag roles of one lane the voter computes, but the validity itself
-LANE_REASONS: tuple[Role, ...] = tuple(
-    r for r in ROLES if r.kind == FLAG and r.lanes and r.source == "voter" and r.name != "valid"
+from gateway.tools.monitor.lanes import (
+    FLAGGED,
+    LANE_REASONS,
+    VALID,
+    VARIABLE_REASONS,
+    LaneView,
+    Reason,
+    flag_reasons,
+    healing,
+    held,
+    label,
 )
-#: the flag roles of a whole variable (they take every lane out of the vote)
-VARIABLE_REASONS: tuple[Role, ...] = tuple(
-    r for r in ROLES if r.kind == FLAG and not r.lanes and r.source == "voter"
-)
-VALID = BY_NAME["valid"]
-FLAGGED = BY_NAME["flagged"]
+from gateway.voter.roles import BY_NAME
 
+__all__ = [
+    "BY_NAME",
+    "FLAGGED",
+    "LANE_REASONS",
+    "VALID",
+    "VARIABLE_REASONS",
+    "LaneStatus",
+    "Reason",
+    "label",
+    "lane_status",
+]
 
-def label(role: Role) -> str:
-    """A role's words, short: "Instantaneous miscompare of lane {lane} (left out ...)"
-    -> "instantaneous miscompare"."""
-    text = role.text.replace(" of lane {lane}", "").split(" (")[0].split(":")[0]
-    return text[:1].lower() + text[1:] if not text[1:2].isupper() else text
-
-
-@dataclass(frozen=True)
-class Reason:
-    """One reason: its words, the paper section, and a detail of this cycle (or "")."""
-
-    name: str  # the role's name, or "healing" / "held"
-    text: str
-    section: str
-    detail: str = ""
-
-    def words(self, sections: bool = True) -> str:
-        out = self.text + (f" ({self.detail})" if self.detail else "")
-        return out + (f" §{self.section}" if sections and self.section else "")
-
-
-@dataclass(frozen=True)
-class LaneStatus:
-    signal: int  # 1..4
-    value: float  # the value voted this cycle (before any hold)
-    voted: bool  # used in this cycle's voted value
-    reasons: tuple[Reason, ...]
+#: the demo's lane is the monitor's (gateway.tools.monitor.lanes): one view of a lane
+LaneStatus = LaneView
 
 
 def lane_status(cycle: Cycle, timeline: Timeline, v: int, i: int) -> LaneStatus:
     """What lane ``i`` of variable ``v`` did in ``cycle``, and why."""
     out = cycle.out
-    reasons: list[Reason] = []
-    for role in LANE_REASONS:
-        if bool(getattr(out, role.name)[v, i]):
-            detail = ""
-            if role.name == "miscompare":
-                cause = timeline.cause(v, i)
-                if cause is not None and cause.partner is not None and not cause.own:
-                    detail = f"two-valid rule, with S{cause.partner}"
-            reasons.append(Reason(role.name, label(role), role.section, detail))
-    for role in VARIABLE_REASONS:
-        if bool(getattr(out, role.name)[v]):
-            reasons.append(Reason(role.name, label(role), role.section))
-    faults = bool(reasons) and any(r.name != "inst" for r in reasons)
-    if not bool(out.valid[v, i]) and not faults:
+
+    def bit(role: str, lane: int | None) -> bool:
+        flags = getattr(out, role)
+        return bool(flags[v] if lane is None else flags[v, lane])
+
+    reasons = flag_reasons(bit, i)
+    cause = timeline.cause(v, i)
+    if cause is not None and cause.partner is not None and not cause.own:
+        reasons = [
+            dataclasses.replace(r, detail=f"two-valid rule, with S{cause.partner}")
+            if r.name == "miscompare"
+            else r
+            for r in reasons
+        ]
+    valid = bool(out.valid[v, i])
+    back = ""
+    if not valid:
         cleared = timeline.cleared_at(v, i)
         heal = timeline.config.variables[v].params.consolidation.healing_s
-        detail = "" if cleared is None else f"back at {cleared + heal:.2f} s"
-        reasons.append(Reason("healing", "healing", VALID.section, detail))
-    if not bool(cycle.valid_in[v, i]):
-        why = "timed out" if bool(cycle.bit[v, i]) else "validity bit 0"
-        reasons.append(Reason("held", "sample held", FLAGGED.section, why))
-    return LaneStatus(i + 1, float(cycle.values[v, i]), bool(out.used[v, i]), tuple(reasons))
+        back = "" if cleared is None else f"back at {cleared + heal:.2f} s"
+    for extra in (
+        healing(reasons, valid, back),
+        held(
+            bool(cycle.valid_in[v, i]),
+            "timed out" if bool(cycle.bit[v, i]) else "validity bit 0",
+        ),
+    ):
+        if extra is not None:
+            reasons.append(extra)
+    return LaneView(
+        i + 1,
+        float(cycle.values[v, i]),
+        bool(out.used[v, i]),
+        tuple(reasons),
+        bool(cycle.valid_in[v, i]),
+        valid,
+    )

@@ -18,8 +18,9 @@ from dataclasses import dataclass
 from typing import TextIO
 
 from gateway.core.pipeline import FaultEvent
-from gateway.tools.demo.reasons import LaneStatus, lane_status
+from gateway.tools.demo.reasons import lane_status
 from gateway.tools.demo.timeline import Cycle, Timeline
+from gateway.tools.monitor.lanes import lane_text
 
 #: from this width on, the wide layout
 WIDE = 120
@@ -54,15 +55,6 @@ def event_words(event: FaultEvent) -> str:
     return f"{sig}{event.kind} {event.state}"
 
 
-def _lane_line(s: LaneStatus, wide: bool) -> str:
-    mark = "voted" if s.voted else "OUT"
-    if s.reasons:
-        words = ", ".join(r.words(sections=wide) for r in s.reasons)
-        mark += f": {words}"
-    value = "   none" if math.isnan(s.value) else f"{s.value:7.2f}"
-    return f"  S{s.signal}  input {value}  {mark}"
-
-
 def render(
     cycle: Cycle, timeline: Timeline, width: int, progress: Progress, variable: int = 0
 ) -> list[str]:
@@ -93,7 +85,7 @@ def render(
         if progress.late:
             run += f", {progress.late} late"
     lines = [f"{head}   {vote}" if wide else head, f"  {run}" if wide else f"  {vote}"]
-    lines += [_lane_line(s, wide) for s in lanes]
+    lines += [lane_text(s, wide) for s in lanes]
     last = timeline.last_event
     lines.append(
         f"  last event: {last[0]:.2f} s  {event_words(last[1])}" if last else "  last event: none"
