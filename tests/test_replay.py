@@ -11,7 +11,7 @@ import pytest
 from kit import BENCH_YAML, ROOT
 
 from gateway.cli import main
-from gateway.files.csvio import OUTPUT_COLUMNS
+from gateway.files.csvio import OUTPUT_COLUMNS, REPLAY_INPUT_COLUMNS
 from gateway.files.logs import read_logs
 
 SCENARIOS = ROOT / "config" / "scenarios"
@@ -92,7 +92,8 @@ def test_paper_scenario_replayed_shows_section_4s_events(paper_replay):
 
 def test_outputs_are_written_and_read_back(paper_replay, paper_log):
     outdir, _ = paper_replay
-    assert (outdir / "paper.AOA.csv").read_text().splitlines()[0] == ",".join(OUTPUT_COLUMNS)
+    head = (outdir / "paper.AOA.csv").read_text().splitlines()[0]
+    assert head == ",".join((*OUTPUT_COLUMNS, *REPLAY_INPUT_COLUMNS))
     for name in ("PITCH_RATE", "AIRSPEED"):  # configured, never in the log: quality 0
         assert (cycles(outdir / f"paper.{name}.csv")["quality"] == 0).all()
     out_frames = list(read_logs([outdir / "paper.blf"]))
@@ -105,7 +106,13 @@ def test_outputs_are_written_and_read_back(paper_replay, paper_log):
     assert times == sorted(times)
     assert any(not m.is_rx for m, _ in out_frames)
     assert summary["never_seen"][:1] == ["PITCH_RATE lane 1 (PITCH_RATE_1_Data)"]
-    assert any("sensors never seen in the log: PITCH_RATE lane 1" in w for w in summary["warnings"])
+    # a variable none of whose sensors appear: one line, not four lanes
+    assert summary["silent_variables"] == ["PITCH_RATE", "AIRSPEED"]
+    assert (
+        "variables whose sensors never appear in the log: PITCH_RATE, AIRSPEED"
+        in (summary["warnings"])
+    )
+    assert not any("sensors never seen" in w for w in summary["warnings"])
     events = [json.loads(x) for x in (outdir / "paper.events.jsonl").read_text().splitlines()]
     assert set(events[0]) == {"t", "log_time", "variable", "signal", "kind", "state"}
     mis2 = [e for e in events if e["variable"] == "AOA" and e["kind"] == "miscompare"
@@ -144,7 +151,8 @@ def test_start_stop_and_the_record(paper_log, tmp_path, capsys):
     d = cycles(outdir / "paper.AOA.csv")
     assert len(d["t"]) == 500
     out = capsys.readouterr()
-    assert "500 cycles" in out.out and "warning: sensors never seen" in out.err
+    assert "500 cycles" in out.out and "warning: variables whose sensors never appear" in out.err
+    assert f"written: {outdir / 'paper.blf'}" in out.out  # stdout lists the files written
     rows = sqlite3.connect(db).execute("SELECT wall, kind, state, detail FROM events").fetchall()
     assert rows[0][1] == "replay" and "paper.blf" in rows[0][3]
     faults = [r for r in rows if r[1] == "miscompare"]
@@ -184,18 +192,16 @@ def test_a_corrupt_log_leaves_no_half_written_output(tmp_path, capsys):
     assert list(outdir.iterdir()) == []
 
 
-def test_plot_draws_the_four_figures(paper_log, tmp_path):
+def test_plot_draws_one_figure_per_variable_seen(paper_log, tmp_path, capsys):
     pytest.importorskip("matplotlib")
     outdir = tmp_path / "o"
     assert run_replay(paper_log, outdir, "--plot", "--stop", "40") == 0
-    pngs = sorted(p.name for p in outdir.glob("paper.AOA.*.png"))
-    assert pngs == [
-        "paper.AOA.inputs.png",
-        "paper.AOA.miscompare.png",
-        "paper.AOA.validity.png",
-        "paper.AOA.voted.png",
-    ]
-    assert all((outdir / p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    # PITCH_RATE and AIRSPEED never appear in the log: one summary line, no blank figures
+    assert sorted(p.name for p in outdir.glob("*.png")) == ["paper.AOA.png"]
+    assert (outdir / "paper.AOA.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    out = capsys.readouterr()
+    assert str(outdir / "paper.AOA.png") in out.out
+    assert out.err.count("PITCH_RATE") == 1
 
 
 def test_plot_without_matplotlib_is_a_note(paper_log, tmp_path, capsys, monkeypatch):
@@ -229,13 +235,13 @@ def _candump(path, frames):
             f.write(f"({t:.6f}) can0 {msg.arbitration_id:03X}#{bytes(msg.data).hex().upper()}\n")
 
 
-def test_a_gap_keeps_the_grid_running_and_the_sensors_time_out(paper_log, tmp_path):
+def test_a_pause_below_max_gap_keeps_the_grid_running_and_the_sensors_time_out(paper_log, tmp_path):
     frames = list(read_logs([paper_log]))
     t0 = frames[0][1]
     kept = [(m, t) for m, t in frames if not 5.0 <= t - t0 < 7.0 and t - t0 < 10.0]
     _candump(tmp_path / "gap.log", kept)
     outdir = tmp_path / "o"
-    assert run_replay(tmp_path / "gap.log", outdir) == 0
+    assert run_replay(tmp_path / "gap.log", outdir, "--max-gap", "inf") == 0
     d = cycles(outdir / "gap.AOA.csv")
     assert len(d["t"]) == 1000  # one step per slot, through the gap too
     in_gap = (d["t"] > 5.05) & (d["t"] < 6.95)

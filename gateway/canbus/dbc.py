@@ -24,6 +24,7 @@ from __future__ import annotations
 import copy
 import difflib
 import logging
+import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -65,6 +66,44 @@ def _strict_hint(reason: str) -> str:
     return ""
 
 
+def _line_of(path: Path, prefix: str) -> int | None:
+    """The number of the first line of ``path`` that starts with ``prefix`` (spaces aside)."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            for n, line in enumerate(f, 1):
+                if " ".join(line.split()).startswith(prefix):
+                    return n
+    except OSError:
+        return None
+    return None
+
+
+def _explain(path: Path, reason: str, strict: bool) -> str:
+    """What cantools refuses, said with the file's line and what to try (the two refusals
+    public DBC files hit most: an 11-bit id too big, a value table of no message)."""
+    big = re.search(r"Standard frame id 0x([0-9A-Fa-f]+) is more than 11 bits in message (\S+?)\.?$",
+                    reason)  # fmt: skip
+    if big:
+        frame_id, name = int(big.group(1), 16), big.group(2)
+        line = _line_of(path, f"BO_ {frame_id} {name}")
+        where = f"line {line}: " if line else ""
+        return (
+            f"{where}message {name} has the 11-bit id 0x{frame_id:X}, which needs 29 bits: a DBC "
+            f"marks an extended id by adding 0x80000000 to it (BO_ {frame_id | 0x80000000} "
+            f"{name}: ...); correct the id, or remove the message if it is not used"
+        )
+    val = re.search(r"unused VAL_ entries in DBC:\s*(VAL_ (\d+) (\S+))", reason)
+    if val:
+        line = _line_of(path, val.group(1))
+        where = f"line {line}: " if line else ""
+        return (
+            f"{where}{val.group(1)}: a value table for signal {val.group(3)} of message id "
+            f"{val.group(2)}, which no BO_ defines (or which has no such signal); delete the "
+            "line or correct its id (cantools refuses it in strict and non-strict loading)"
+        )
+    return reason + (_strict_hint(reason) if strict else "")
+
+
 def load_dbc(path: str | Path, strict: bool = True) -> Database:
     """Load one DBC (or another cantools format); errors name the file and the reason."""
     p = Path(path)
@@ -79,8 +118,9 @@ def load_dbc(path: str | Path, strict: bool = True) -> Database:
         db = cantools.database.load_file(str(p), database_format=fmt, strict=strict)
     except (cantools.database.Error, ValueError, KeyError, UnicodeDecodeError) as exc:
         reason = " ".join(str(exc).split()) or type(exc).__name__
-        hint = _strict_hint(reason) if strict else ""
-        raise DbcError(f"{p}: cannot load the DBC: {reason}{hint}") from exc
+        if reason.startswith('DBC: "') and reason.endswith('"'):  # cantools' wrapping
+            reason = reason[6:-1]
+        raise DbcError(f"{p}: cannot load the DBC: {_explain(p, reason, strict)}") from exc
     except OSError as exc:
         raise DbcError(f"{p}: cannot read: {exc.strerror or exc}") from exc
     finally:

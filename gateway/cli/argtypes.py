@@ -30,6 +30,23 @@ def positive_seconds(text: str) -> float:
     return _number(text, of_seconds=True, positive=True)
 
 
+def gap_seconds(text: str) -> float:
+    """A pause longer than this is a gap (``--max-gap``): seconds above 0, or ``inf``."""
+    if text.strip().lower() in ("inf", "none", "off"):
+        return math.inf
+    return _number(text, of_seconds=True, positive=True)
+
+
+def times(text: str) -> tuple[float, ...]:
+    """Times of 0 s or more, comma-separated (``--reset-at 12.5,30``)."""
+    parts = [p for p in text.split(",") if p.strip()]
+    if not parts:
+        raise argparse.ArgumentTypeError(
+            f"must be times in seconds, comma-separated (got {text!r})"
+        )
+    return tuple(seconds(p) for p in parts)
+
+
 def positive(text: str) -> float:
     """A number above 0 (``play --speed``)."""
     return _number(text, of_seconds=False, positive=True)
@@ -57,4 +74,20 @@ def add_progress(parser: argparse.ArgumentParser) -> None:
         action=argparse.BooleanOptionalAction,
         default=None,
         help="progress bar on stderr (default: when stderr is a terminal)",
+    )
+
+
+def add_gaps(parser: argparse.ArgumentParser) -> None:
+    """``--max-gap`` and ``--carry-state``: the pauses of a log crossed at once (replay, sweep)."""
+    parser.add_argument(
+        "--max-gap",
+        type=gap_seconds,
+        metavar="S",
+        help="a pause of the log longer than S s is a gap, crossed at once (default: 4 times "
+        "the longest sensor timeout, at least 1 s; inf: walk every pause slot by slot)",
+    )
+    parser.add_argument(
+        "--carry-state",
+        action="store_true",
+        help="keep the voter state across a gap (default: power-on after each gap)",
     )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from gateway.cli.argtypes import add_progress
+from gateway.cli.argtypes import add_gaps, add_progress, times
 from gateway.cli.argtypes import seconds as _seconds
 
 HELP = "replay recorded CAN logs through the gateway (log time) and write what it voted"
@@ -33,7 +33,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--stop", type=_seconds, metavar="S", help="until S s after the first frame"
     )
-    parser.add_argument("--plot", action="store_true", help="draw the paper's figures as PNG")
+    add_gaps(parser)
+    parser.add_argument(
+        "--reset-at",
+        type=times,
+        action="extend",
+        metavar="T[,T...]",
+        help="apply a Reset at these times (s from the first frame) through the Reset gate, "
+        "as quadvote reset does live",
+    )
+    parser.add_argument(
+        "--reset-variable",
+        dest="reset_variables",
+        action="append",
+        metavar="V",
+        help="the --reset-at Resets for this variable only (repeat it; default: every one "
+        "the local source may reset)",
+    )
+    parser.add_argument(
+        "--keep-own-frames",
+        action="store_true",
+        help="keep input frames with the gateway's own output, status and health ids in the "
+        "output log (default: left out and counted)",
+    )
+    parser.add_argument(
+        "--plot", action="store_true", help="draw the paper's figures, one PNG per variable"
+    )
     parser.add_argument("--record", metavar="DB", help="append the fault events to this record")
     add_progress(parser)
 
@@ -43,19 +68,23 @@ def run(args: argparse.Namespace) -> int:
 
     from gateway.daemon.builder import load
     from gateway.files.logs import read_logs
-    from gateway.tools.replay import output_stem, replay
+    from gateway.tools.replay import ReplayOptions, output_stem, replay
 
     gateway = load(args.config, mode=args.mode)
     logs = read_logs(args.logs, channel=args.channel, start=args.start, stop=args.stop)
-    trace = None
+    options = ReplayOptions(
+        max_gap=args.max_gap,
+        carry_state=args.carry_state,
+        reset_at=tuple(args.reset_at or ()),
+        reset_variables=tuple(args.reset_variables) if args.reset_variables else None,
+        keep_own_frames=args.keep_own_frames,
+    )
     plotting = False
     if args.plot:
         from gateway.tools import plot
 
         plotting = plot.available()
-        if plotting:
-            trace = plot.InputTrace([v.name for v in gateway.config.variables])
-        else:
+        if not plotting:
             print(
                 "note: --plot needs matplotlib (pip install 'quadvote[plot]'); "
                 "everything else is written",
@@ -85,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
             fmt=args.format,
             record=record,
             progress=args.progress,
-            trace=trace,
+            options=options,
         )
         if record is not None:
             record.log(
@@ -97,13 +126,12 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if record is not None:
             record.close()
-    if plotting and trace is not None:
-        from gateway.tools.plot import plot_variable
+    if plotting:
+        from gateway.tools.plot import plot_replay
 
         stem = Path(args.output) / output_stem(args.logs)
-        for v, name in enumerate(trace.names):
-            x, t = trace.of(v)
-            plot_variable(summary.outputs[f"csv:{name}"], stem, name, x, t)
+        for k, png in enumerate(plot_replay(summary, stem, gateway.config, gateway.db)):
+            summary.outputs[f"plot:{k}"] = str(png)
     for line in summary.lines():
         (sys.stderr if line.startswith("warning:") else sys.stdout).write(line + "\n")
     return 0

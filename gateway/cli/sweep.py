@@ -14,7 +14,7 @@ import argparse
 import math
 import sys
 
-from gateway.cli.argtypes import add_progress, whole
+from gateway.cli.argtypes import add_gaps, add_progress, whole
 from gateway.cli.argtypes import seconds as _seconds
 
 HELP = "try many voter parameter sets on recorded logs and rank them by a score"
@@ -95,6 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--scheduler", metavar="ADDRESS", help="run on the Dask cluster at ADDRESS (tcp://...)"
     )
     parser.add_argument("--plot", action="store_true", help="draw the score over two parameters")
+    add_gaps(parser)
     add_progress(parser)
 
 
@@ -136,6 +137,8 @@ def run(args: argparse.Namespace) -> int:
         channel=args.channel,
         start=args.start,
         stop=args.stop,
+        max_gap=args.max_gap,
+        carry_state=args.carry_state,
         scoring=Scoring(window_s=args.window, disturbances=disturbances),
         weights=dict(args.weight),
         block=args.block,

@@ -281,9 +281,8 @@ class Pipeline(SampleTable):
         """
         # copies of the sample table; valid is validity with the timed-out lanes
         # (value or validity) removed
-        valid = self._valid_at(t)
+        valid, timed_out = self._valid_at(t)
         reset = self._reset_next.copy()
-        timed_out = int(np.count_nonzero(self.validity)) - int(np.count_nonzero(valid))
         if self._routes_protected:  # the newest value frame failed its E2E check: invalid
             valid &= self.e2e_verdict == 0
         self._consume(t)

@@ -318,7 +318,7 @@ class LocalRequest:
     person who asked is never told "nothing happened" about a Reset applied later.
     """
 
-    def __init__(self, variables: tuple[str, ...] | None, peer: Peer) -> None:
+    def __init__(self, variables: tuple[str, ...] | None, peer: Peer | Cue) -> None:
         self.variables = variables  # None: every variable the local source may reset
         self.peer = peer
         self.answered = threading.Event()
@@ -368,8 +368,8 @@ class ResetInbox:
         self._queue.append(request)
         self.arrived.set()
 
-    def take(self) -> list[LocalRequest]:
-        """Every request waiting (the stepping core, at a step)."""
+    def take(self, t: float | None = None) -> list[LocalRequest]:
+        """Every request waiting (the stepping core, at a step at ``t``)."""
         self.arrived.clear()  # first: a request put meanwhile sets it again
         out = []
         queue = self._queue
@@ -383,3 +383,55 @@ class ResetInbox:
         for request in self.take():
             if request.withdraw():
                 request.reply(LocalAnswer(None, error=reason))
+
+
+@dataclass(frozen=True)
+class Cue:
+    """A Reset asked at a time of the log's (``quadvote replay --reset-at``, a simulate
+    scenario's ``resets``): a local request, decided by the same gate as ``quadvote
+    reset`` at the first step at or after ``t``."""
+
+    t: float
+    variables: tuple[str, ...] | None = None  # None: every one the local source may reset
+    source: str = "replay:reset-at"
+
+    @property
+    def quiet_as(self) -> str:
+        return self.source
+
+
+class ResetSchedule(ResetInbox):
+    """Cues waiting for their time: the inbox a replay hands the stepping core, which takes
+    at a step at ``t`` every cue due by then. Each cue's answer is kept (:attr:`answers`)."""
+
+    def __init__(self, cues: Sequence[Cue]) -> None:
+        super().__init__()
+        self._cues = deque(sorted(cues, key=lambda c: c.t))
+        self.answers: list[tuple[Cue, LocalAnswer]] = []
+
+    @property
+    def pending(self) -> bool:
+        return bool(self._cues) or super().pending
+
+    def left(self) -> list[Cue]:
+        """The cues not taken yet (after the last step of a replay: never applied)."""
+        return list(self._cues)
+
+    def take(self, t: float | None = None) -> list[LocalRequest]:
+        out = super().take(t)
+        cues = self._cues
+        while cues and (t is None or cues[0].t <= t):
+            out.append(_CueRequest(cues.popleft(), self))
+        return out
+
+
+class _CueRequest(LocalRequest):
+    """A cue as the stepping core takes a local request; its answer goes to the schedule."""
+
+    def __init__(self, cue: Cue, schedule: ResetSchedule) -> None:
+        super().__init__(cue.variables, cue)
+        self.cue, self.schedule = cue, schedule
+
+    def reply(self, answer: LocalAnswer) -> None:
+        super().reply(answer)
+        self.schedule.answers.append((self.cue, answer))

@@ -7,6 +7,10 @@ another multiplexer page) ages on its own: older than the lane's ``timeout_s``,
 it counts as 0. A lane without a validity signal is valid whenever its value is
 fresh.
 
+A lane-cycle *timed out* (the ``timeouts`` counter) is one whose value or validity
+is older than its timeout, or was never received, whatever the validity it last
+decoded: the same count for a validity of the frame's own, a shared one, or none.
+
 Frame-triggered mode asks :meth:`SampleTable.ready` after every frame, so the table
 keeps the counts that answer it in all but one case. :class:`gateway.core.pipeline.Pipeline`
 extends the table rather than holding one: its ``feed`` writes the flat buffers and
@@ -114,11 +118,12 @@ class SampleTable:
         self._exact = True
 
     # -- the cycle ------------------------------------------------------------------
-    def _valid_at(self, t: float) -> np.ndarray:
-        """The input validities at ``t``: decoded 1, the value fresh, the validity fresh."""
+    def _valid_at(self, t: float) -> tuple[np.ndarray, int]:
+        """The input validities at ``t`` (decoded 1, the value fresh, the validity fresh),
+        and how many lanes timed out (value or validity stale, or never received)."""
         alive = (t - self.t_last) <= self.timeout
         alive &= (t - self.t_valid) <= self.timeout
-        return self.validity & alive
+        return self.validity & alive, alive.size - int(np.count_nonzero(alive))
 
     def _consume(self, t: float) -> None:
         """A step at ``t`` has read the table: the samples stop being fresh."""

@@ -24,6 +24,13 @@ caught up in a burst, and counted.
 
 :meth:`Stepper.swap` puts a reloaded pipeline in between two steps, with the
 voter state, samples and fault history of every kept variable carried over.
+
+A recorded log can pause for days (two recordings merged, a logger stopped). A pause
+longer than every sensor timeout has nothing to vote, so a log replay does not walk it
+slot by slot: :meth:`Stepper.cross` closes the slot of the last frame before it and
+starts the grid again half a period before the next frame, as at the start of a log,
+in constant time (the voter from power-on unless the state is carried). :class:`Gap`
+says what was crossed. The live loop never crosses: its clock does not jump.
 """
 
 from __future__ import annotations
@@ -120,6 +127,23 @@ class Step(NamedTuple):
 
 
 @dataclass(frozen=True)
+class Gap:
+    """A pause in the frames crossed by :meth:`Stepper.cross` (no step in it)."""
+
+    start: float  # the time of the last frame before it
+    length_s: float  # from that frame to the next
+    slots: int  # the slots of the grid it spanned, never stepped
+    carried: bool  # the voter state went on across it (else: power-on)
+
+
+def max_gap_default(config: Any) -> float:
+    """The longest pause a replay votes through slot by slot: 4 times the longest sensor
+    timeout, and at least 1 s (a logger's short pause is voted as live would vote it)."""
+    longest = max((s.timeout_s for v in config.variables for s in v.sensors), default=0.0)
+    return max(1.0, 4.0 * float(longest))
+
+
+@dataclass(frozen=True)
 class Swapped:
     """What :meth:`Stepper.swap` carried over."""
 
@@ -160,6 +184,7 @@ class Stepper:
         self._below_since: dict[str, float] = {}  # open intervals: variable -> since
         self._low_key = b""
         self._unseen: tuple[float, np.ndarray] | None = None  # a step's quality, not yet seen
+        self._power_on: BankState | None = None  # the bank's power-on state (cross)
         self.start(origin)
 
     def start(self, origin: float) -> None:
@@ -225,15 +250,66 @@ class Stepper:
             if step is not None:
                 yield step
 
+    def cross(self, last: float, t: float, *, carry: bool = False) -> tuple[list[Step], Gap]:
+        """A pause in the frames from ``last`` (the newest frame's time) to ``t`` (the next
+        one's), longer than every sensor timeout: close the slot of the frame at ``last``,
+        then start the grid again half a period before ``t``, in constant time whatever
+        the length. Slots keep their numbering (the slot after the pause is numbered as
+        if the grid had run through it, to within one), so a slot's index still tells
+        its time. The voter starts from power-on unless ``carry``; the samples are all
+        older than their timeouts by then either way.
+
+        Returns the steps of the closed slot and the :class:`Gap`."""
+        if t < last:
+            raise ValueError(f"a gap ends before it starts ({t!r} < {last!r})")
+        steps = list(self.advance_to(self.deadline)) if self.deadline > last else []
+        period = self._period
+        origin = t - period / 2
+        start = self.deadline - period  # the open slot's start, after the frame at ``last``
+        spanned = max(0, round((origin - start) / period))
+        self._see_quality()
+        now = self._last_t if self._last_t is not None else last
+        for name, since in self._below_since.items():  # no time at quality below 4 in a gap
+            self._below[name] = self._below.get(name, 0.0) + max(0.0, now - since)
+        self._below_since.clear()
+        self._low_key = b""
+        self.slot += spanned
+        self._grid_t, self._grid_k = origin, self.slot
+        self.deadline = self._deadline_of(self.slot)
+        self.stepped = False
+        self.pipeline.expect_from(origin)
+        if not carry:
+            bank = self.pipeline.bank
+            if self._power_on is None:
+                self._power_on = VoterBank(bank.params).state
+            bank.state = self._power_on
+        return steps, Gap(last, t - last, spanned, carry)
+
     def run(
-        self, frames: Iterable[tuple[can.Message, float]], until: float | None = None
+        self,
+        frames: Iterable[tuple[can.Message, float]],
+        until: float | None = None,
+        *,
+        max_gap: float = math.inf,
+        carry: bool = False,
+        on_gap: Callable[[Gap], None] | None = None,
     ) -> Iterator[Step]:
         """Steps for ``(frame, t)`` pairs in time order, in their own time (a log's, a
         test's): no wall clock, so the same input always gives the same steps. With
-        ``until``, the slots up to that time are closed after the last frame."""
+        ``until``, the slots up to that time are closed after the last frame.
+
+        ``max_gap``: a pause between two frames longer than this is crossed
+        (:meth:`cross`, ``carry`` the voter state or not) and handed to ``on_gap``."""
+        last: float | None = None
         for msg, t in frames:
-            if t >= self.deadline:
+            if last is not None and t - last > max_gap:
+                steps, gap = self.cross(last, t, carry=carry)
+                yield from steps
+                if on_gap is not None:
+                    on_gap(gap)
+            elif t >= self.deadline:
                 yield from self.advance_to(t)
+            last = t
             step = self.feed(msg, t)
             if step is not None:
                 yield step
@@ -272,7 +348,7 @@ class Stepper:
         pipeline = self.pipeline
         return [
             (r, pipeline.local_reset(r.variables, r.peer.source, t, r.peer.quiet_as))
-            for r in inbox.take()
+            for r in inbox.take(t)
             if r.claim()
         ]
 
@@ -346,6 +422,7 @@ class Stepper:
         low = np.array([name in self._below_since for name in pipeline.names], dtype=bool)
         self._low_key = low.tobytes()
         self.pipeline, self.settings = pipeline, settings
+        self._power_on = None
         self._frame_mode = settings.mode == "frame"
         return Swapped(kept, [n for n in pipeline.names if n not in kept])
 

@@ -4,7 +4,10 @@ Input: a header, then one row per execution cycle, columns
 ``t,s1,s2,s3,s4,v1,v2,v3,v4,reset`` in any order (``v1..v4`` and ``reset`` may
 be left out: then 1 and 0). Output: ``t,voted,faded,quality,valid1..4,inst1..4,
 miscompare1..4,range1..4,flagged1..4,osc_possible1..4,osc1..4,split_suspected,
-split_confirmed``, booleans as 0/1. The replay writes the same output columns.
+split_confirmed``, booleans as 0/1. The replay writes the same output columns first,
+then the inputs the voter saw (``s1..s4,v1..v4,reset``, :class:`InputFormatter`); an
+input CSV may hold the output columns too (they are not read), so a replay's CSV is
+an input of ``quadvote vote`` as it is.
 
 Rows are streamed (:func:`iter_rows`): memory does not grow with the file. Each
 row is checked as it is read, and a bad one is an :class:`InputError` naming
@@ -45,6 +48,9 @@ INPUT_COLUMNS = ("t", *SIGNALS, *VALIDITIES, "reset")
 #: the time, then every role the voter computes, in the order of the role table
 OUTPUT_COLUMNS: tuple[str, ...] = ("t", *(c for r in VOTER_ROLES for c in columns(r)))
 OUTPUT_HEADER = ",".join(OUTPUT_COLUMNS) + "\n"
+
+#: the columns after the output columns in a replay's CSV: the inputs the voter saw
+REPLAY_INPUT_COLUMNS = (*SIGNALS, *VALIDITIES, "reset")
 
 #: a step of t longer than this many periods is reported as a gap
 GAP_PERIODS = 1.5
@@ -171,10 +177,11 @@ def iter_rows(lines: Iterable[str], source: str = "<input>") -> Iterator[Row]:
             if name in seen:
                 raise InputError(f"{source}:1: column {name!r} appears twice")
             seen[name] = i
-        unknown = [n for n in names if n not in INPUT_COLUMNS]
+        unknown = [n for n in names if n not in INPUT_COLUMNS and n not in OUTPUT_COLUMNS]
         if unknown:
             raise InputError(
-                f"{source}:1: unknown column {unknown[0]!r} (expected {','.join(INPUT_COLUMNS)})"
+                f"{source}:1: unknown column {unknown[0]!r} (expected {','.join(INPUT_COLUMNS)}, "
+                "and the output columns of a replay's CSV, which are not read)"
             )
         for required in ("t", *SIGNALS):
             if required not in seen:
@@ -303,3 +310,32 @@ class RowFormatter:
                 w = 2 * width - 1
                 cells.append([text[v * w : (v + 1) * w] for v in range(lanes)])
         return [",".join(parts) + "\n" for parts in zip(*cells)]
+
+
+class InputFormatter:
+    """The input cells of a replay's CSV rows (``,s1..s4,v1..v4,reset`` and the newline),
+    every variable of one step at once: each value rounded to its signal's resolution
+    (``decimals`` per variable and lane; None: the shortest repr that reads back the
+    same float), validities and Reset as 0/1."""
+
+    def __init__(self, decimals: Sequence[Sequence[int | None]]) -> None:
+        self.decimals = [list(row) for row in decimals]
+        self._none = [",nan,nan,nan,nan,0,0,0,0,0\n"] * len(self.decimals)
+
+    def cells(self, inputs: Any) -> list[str]:
+        """``inputs``: a :class:`gateway.core.pipeline.BankInputs` (None: none yet)."""
+        if inputs is None:
+            return self._none
+        values, valid, reset = inputs
+        out = []
+        for v, (xs, ds) in enumerate(zip(values.tolist(), self.decimals, strict=True)):
+            cells = [repr(x if d is None else round(x, d)) for x, d in zip(xs, ds, strict=True)]
+            bits = valid[v].tolist()
+            out.append(
+                ","
+                + ",".join(cells)
+                + "".join(("," + _BIT[b]) for b in bits)
+                + ("," + _BIT[bool(reset[v])])
+                + "\n"
+            )
+        return out

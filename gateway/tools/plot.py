@@ -1,28 +1,46 @@
-"""The paper's figures of a replay, per variable, as PNG (``quadvote replay --plot``).
+"""The paper's figures of a replay, one PNG per variable (``quadvote replay --plot``).
 
 Oliveira & Galvão, "A four-signal voting algorithm for aircraft redundant sensors",
-§4 shows its test in figures; these are drawn the same way from a replay's outputs:
+§4 shows its test in figures: the four inputs (its Fig. 2), the miscompare
+indications (Fig. 3), the validities with the voted value and its quality (Fig. 4).
+``STEM.VAR.png`` draws the same from a replay's per-variable CSV, which holds the
+inputs the voter saw beside its outputs, in three panels on one time axis:
 
-* ``STEM.VAR.inputs.png``: the four inputs as the gateway decoded them (its Fig. 2);
-* ``STEM.VAR.miscompare.png``: instantaneous and persistent miscompare per signal
-  (its Fig. 3);
-* ``STEM.VAR.validity.png``: the consolidated validities, with the voted value and
-  its quality (its Fig. 4);
-* ``STEM.VAR.voted.png``: the voted value beside the faded one.
+* the four inputs in the variable's unit, each drawn dotted where its input validity
+  was 0 (the frame said invalid, or the sensor timed out);
+* the voted and the faded value, with the quality (0..4) on the right-hand axis;
+* the fault reasons of each lane as a raster: input invalid, instantaneous
+  miscompare, persistent miscompare, out of range, flagged, oscillation, and out of
+  the vote (consolidated validity 0).
 
-matplotlib is an optional extra (``pip install 'quadvote[plot]'``); without it
-:func:`available` is False and the replay says so in one line. Drawing uses the
-non-interactive Agg backend: no display is needed.
+A variable none of whose sensors ever sent is not drawn (the replay's summary says
+so in one line). matplotlib is an optional extra (``pip install 'quadvote[plot]'``);
+without it :func:`available` is False and the replay says so in one line. Drawing
+uses the non-interactive Agg backend: no display is needed.
 """
 
 from __future__ import annotations
 
 import csv
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+#: the raster's rows per lane: (label, column prefix, inverted), in drawing order
+REASONS = (
+    ("input invalid", "v", True),
+    ("instantaneous", "inst", False),
+    ("miscompare", "miscompare", False),
+    ("range", "range", False),
+    ("flagged", "flagged", False),
+    ("oscillation", "osc", False),
+    ("out of the vote", "valid", True),
+)
+_REASON_COLORS = ("#9e9e9e", "#f4a261", "#d62828", "#7b2cbf", "#2a9d8f", "#e9c46a", "#264653")
+_LANE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
+#: the raster keeps at most this many columns (a longer run is binned: any in a bin shows)
+RASTER_COLUMNS = 4000
 
 
 def available() -> bool:
@@ -47,111 +65,110 @@ def _lanes(data: dict[str, np.ndarray], name: str) -> np.ndarray:
     return np.stack([data[f"{name}{i}"] for i in range(1, 5)], axis=1)
 
 
-def plot_variable(
-    csv_path: str | Path,
-    out_stem: str | Path,
-    variable: str,
-    inputs: np.ndarray | None = None,
-    input_t: np.ndarray | None = None,
-) -> list[Path]:
-    """Draw the four figures of one variable; returns the PNG paths written.
+def reason_raster(d: dict[str, np.ndarray]) -> np.ndarray:
+    """(4 * len(REASONS), n) bool: row ``lane * len(REASONS) + r`` is reason r of the lane."""
+    rows = []
+    for i in range(1, 5):
+        for _, prefix, inverted in REASONS:
+            x = d[f"{prefix}{i}"] != 0
+            rows.append(~x if inverted else x)
+    return np.array(rows, dtype=bool).reshape(4 * len(REASONS), -1)
 
-    ``inputs``/``input_t``: the decoded sensor values (n, 4) and their cycle times (the
-    per-cycle CSV has the outputs only); without them the inputs figure is left out.
-    """
+
+def _binned(raster: np.ndarray, columns: int) -> np.ndarray:
+    n = raster.shape[1]
+    if n <= columns:
+        return raster
+    edges = np.linspace(0, n, columns + 1).astype(np.int64)
+    return np.logical_or.reduceat(raster, edges[:-1], axis=1)
+
+
+def plot_variable(
+    csv_path: str | Path, out_stem: str | Path, variable: str, unit: str = ""
+) -> Path:
+    """Draw the figure of one variable from its replay CSV; returns the PNG written."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
 
     from gateway.files.logs.write import atomic_output
 
     d = read_cycles(csv_path)
     t = d["t"]
-    written: list[Path] = []
-    colors = ("tab:blue", "tab:orange", "tab:green", "tab:red")
-
-    def save(fig: Any, suffix: str) -> None:
-        path = Path(f"{out_stem}.{variable}.{suffix}.png")
-        with atomic_output(path, binary=True) as f:
-            fig.savefig(f, format="png", dpi=110)
-        plt.close(fig)
-        written.append(path)
-
-    if inputs is not None and input_t is not None:
-        fig, ax = plt.subplots(figsize=(10, 4.2))
-        for i in range(4):
-            ax.plot(input_t, inputs[:, i], color=colors[i], lw=1.1, label=f"signal {i + 1}")
-        ax.set(title=f"{variable}: the four inputs", xlabel="t (s)", ylabel=variable)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-        fig.tight_layout()
-        save(fig, "inputs")
-
-    inst, mis = _lanes(d, "inst"), _lanes(d, "miscompare")
-    fig, axes = plt.subplots(4, 1, figsize=(10, 6.5), sharex=True)
-    for i, ax in enumerate(axes):
-        ax.step(t, inst[:, i] + 2.2, where="post", color=colors[i], lw=1.0)
-        ax.step(t, mis[:, i], where="post", color="black", lw=1.2)
-        ax.set_yticks([0, 1, 2.2, 3.2], ["0", "1", "0", "1"], fontsize=7)
-        ax.set_ylim(-0.3, 3.5)
-        ax.set_ylabel(f"signal {i + 1}", fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[0].set_title(
-        f"{variable}: instantaneous (upper, colour) and persistent (lower, black) miscompare"
+    label = f"{variable} ({unit})" if unit else variable
+    fig, (a_in, a_vote, a_why) = plt.subplots(
+        3, 1, figsize=(11, 9), sharex=True, gridspec_kw={"height_ratios": [3, 3, 3]}
     )
-    axes[-1].set_xlabel("t (s)")
-    fig.tight_layout()
-    save(fig, "miscompare")
-
-    valid = _lanes(d, "valid")
-    fig, axes = plt.subplots(6, 1, figsize=(10, 7.5), sharex=True)
+    x, valid_in = _lanes(d, "s"), _lanes(d, "v") != 0
     for i in range(4):
-        axes[i].step(t, valid[:, i], where="post", color=colors[i], lw=1.2)
-        axes[i].set_ylim(-0.2, 1.2)
-        axes[i].set_yticks([0, 1])
-        axes[i].set_ylabel(f"valid {i + 1}", fontsize=8)
-        axes[i].grid(alpha=0.3)
-    axes[4].plot(t, d["voted"], color="black", lw=1.2)
-    axes[4].set_ylabel("voted", fontsize=8)
-    axes[4].grid(alpha=0.3)
-    axes[5].step(t, d["quality"], where="post", color="tab:purple", lw=1.2)
-    axes[5].set_ylim(-0.3, 4.3)
-    axes[5].set_yticks([0, 1, 2, 3, 4])
-    axes[5].set_ylabel("quality", fontsize=8)
-    axes[5].grid(alpha=0.3)
-    axes[0].set_title(f"{variable}: consolidated validities, voted value and quality")
-    axes[-1].set_xlabel("t (s)")
+        good = np.where(valid_in[:, i], x[:, i], np.nan)
+        bad = np.where(valid_in[:, i], np.nan, x[:, i])
+        a_in.plot(t, good, color=_LANE_COLORS[i], lw=1.1, label=f"signal {i + 1}")
+        a_in.plot(t, bad, color=_LANE_COLORS[i], lw=1.0, ls=":")
+    a_in.set(ylabel=label, title=f"{variable}: the four inputs (dotted: input validity 0)")
+    a_in.grid(alpha=0.3)
+    a_in.legend(loc="upper right", fontsize=8, ncol=4)
+
+    a_vote.plot(t, d["voted"], color="black", lw=1.4, label="voted")
+    a_vote.plot(t, d["faded"], color="tab:orange", lw=1.1, ls="--", label="faded")
+    a_vote.set(ylabel=label, title=f"{variable}: voted and faded values, quality")
+    a_vote.grid(alpha=0.3)
+    a_q = a_vote.twinx()
+    a_q.step(t, d["quality"], where="post", color="tab:purple", lw=1.0, alpha=0.7)
+    a_q.set_ylim(-0.3, 4.3)
+    a_q.set_yticks([0, 1, 2, 3, 4])
+    a_q.set_ylabel("quality", color="tab:purple")
+    lines = a_vote.get_legend_handles_labels()
+    a_vote.legend(*lines, loc="upper right", fontsize=8)
+
+    raster = _binned(reason_raster(d), RASTER_COLUMNS)
+    k = len(REASONS)
+    codes = np.zeros(raster.shape, dtype=np.int8)  # 0: none, r + 1: reason r
+    for row in range(raster.shape[0]):
+        codes[row][raster[row]] = row % k + 1
+    cmap = ListedColormap(["white", *_REASON_COLORS])
+    t0, t1 = (float(t[0]), float(t[-1])) if t.size else (0.0, 1.0)
+    a_why.imshow(
+        codes, aspect="auto", interpolation="nearest", cmap=cmap, vmin=0, vmax=k,
+        extent=(t0, t1 if t1 > t0 else t0 + 1.0, 4 * k - 0.5, -0.5),
+    )  # fmt: skip
+    a_why.set_yticks(
+        [lane * k + r for lane in range(4) for r in range(k)],
+        [f"{lane + 1}: {name}" for lane in range(4) for name, _, _ in REASONS],
+        fontsize=6,
+    )
+    for lane in range(1, 4):
+        a_why.axhline(lane * k - 0.5, color="black", lw=0.6)
+    a_why.set(title=f"{variable}: why each signal is out of the vote", xlabel="t (s)")
     fig.tight_layout()
-    save(fig, "validity")
-
-    fig, ax = plt.subplots(figsize=(10, 4.2))
-    ax.plot(t, d["voted"], color="black", lw=1.4, label="voted")
-    ax.plot(t, d["faded"], color="tab:orange", lw=1.1, ls="--", label="faded")
-    ax.set(title=f"{variable}: voted and faded", xlabel="t (s)", ylabel=variable)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    save(fig, "voted")
-    return written
+    path = Path(f"{out_stem}.{variable}.png")
+    with atomic_output(path, binary=True) as f:
+        fig.savefig(f, format="png", dpi=100)
+    plt.close(fig)
+    return path
 
 
-class InputTrace:
-    """The decoded sensor values at each step (for the inputs figure), kept per variable.
+def variable_units(config: Any, db: Any) -> dict[str, str]:
+    """Each variable's unit: its first sensor's value signal's unit in the DBC ("" if none)."""
+    from gateway.canbus.dbc import find_message, find_signal
 
-    One (4,) row per step and variable: a replay of an hour at 100 Hz keeps 360 000
-    rows of 4 floats per variable (11 MB); kept only when ``--plot`` asks for it.
-    """
+    out = {}
+    for var in config.variables:
+        sensor = var.sensors[0]
+        m = find_message(db, sensor.message)
+        sig = None if m is None else find_signal(m, sensor.value)
+        out[var.name] = (sig.unit or "") if sig is not None else ""
+    return out
 
-    def __init__(self, names: Sequence[str]) -> None:
-        self.names = list(names)
-        self.t: list[float] = []
-        self.values: list[np.ndarray] = []
 
-    def add(self, t: float, values: np.ndarray) -> None:
-        self.t.append(t)
-        self.values.append(np.array(values, dtype=float))
-
-    def of(self, v: int) -> tuple[np.ndarray, np.ndarray]:
-        x = np.array([row[v] for row in self.values]).reshape(-1, 4)
-        return x, np.array(self.t)
+def plot_replay(summary: Any, out_stem: str | Path, config: Any, db: Any) -> list[Path]:
+    """The figure of every variable of a replay whose sensors sent at all."""
+    units = variable_units(config, db)
+    silent = set(summary.silent_variables)  # the summary says so in one line
+    return [
+        plot_variable(summary.outputs[f"csv:{v.name}"], out_stem, v.name, units[v.name])
+        for v in config.variables
+        if v.name not in silent
+    ]

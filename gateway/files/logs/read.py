@@ -272,6 +272,42 @@ def _open(path: Path, fmt: str) -> tuple[Any, _Lines | None, _blf.AuditedBLFRead
         ) from None
 
 
+def _byte_counter(reader: Any) -> Any:
+    """How many bytes of the file a reader has taken so far (the file on disk, compressed
+    for a ``.gz``), as a function; None where it cannot be told (MF4)."""
+    f = getattr(reader, "file", None)
+    f = getattr(f, "_f", f)  # the line counter: the text file under it
+    f = getattr(f, "buffer", f)  # a text file: its binary buffer
+    f = getattr(f, "fileobj", f)  # a gzip file: the compressed file under it
+    tell = getattr(f, "tell", None)
+    if tell is None:
+        return None
+
+    def told() -> int:
+        try:
+            return int(tell())
+        except (OSError, ValueError):  # closed at the end
+            return -1
+
+    return told
+
+
+def _trc_reason(path: Path, why: str) -> str:
+    """What to say of a ``.trc`` python-can cannot read: PEAK's versions 1.0-2.1 only (an
+    IXXAT trace has the same suffix and another format)."""
+    try:
+        opener: Any = gzip.open if path.suffix.lower() == ".gz" else open
+        with opener(path, "rt", encoding="utf-8", errors="replace") as f:
+            head = " ".join(f.readline() for _ in range(3))
+    except (OSError, EOFError, zlib.error):
+        head = ""
+    what = "an IXXAT trace, not a PEAK one" if "IXXAT" in head.upper() else why
+    return (
+        f"{what}; python-can reads PEAK PCAN .trc files of versions 1.0 to 2.1 only "
+        "(export the log as ASC, BLF or candump)"
+    )
+
+
 def _one_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
@@ -301,6 +337,17 @@ class LogSource:
         self.start = start
         self.stop = stop
         self.report = LogReport(str(self.path), self.format)
+        self.size = self.path.stat().st_size  # bytes on disk (progress)
+        self._told: Any = None
+        self._done = 0
+
+    def bytes_read(self) -> int:
+        """Bytes of the file read so far (all of it once read to its end; progress)."""
+        if self._told is not None:
+            n = self._told()
+            if n >= 0:
+                self._done = min(n, self.size)
+        return self._done
 
     def first_time(self) -> float:
         """The timestamp of the file's first frame (of its channel); InputError if none."""
@@ -323,6 +370,7 @@ class LogSource:
         rep = self.report
         fmt = self.format
         reader, lines, audit = _open(self.path, fmt)
+        self._told = _byte_counter(reader)
         want = self.channel
         start = -math.inf if self.start is None else self.start
         stop = math.inf if self.stop is None else self.stop
@@ -346,10 +394,10 @@ class LogSource:
                         outside += 1
                         prev = t
                         continue
+                    if candump and (msg.is_extended_id or msg.is_error_frame):
+                        _fix_candump_error(msg, lines)
                     if msg.is_extended_id:
                         extended += 1
-                        if candump:
-                            _fix_candump_error(msg, lines)
                     if t - prev > longest and frames:
                         longest, longest_at = t - prev, t
                     prev = t
@@ -372,8 +420,11 @@ class LogSource:
                 if lines is not None and not lines.last.endswith("\n"):
                     rep.truncated = f"line {lines.line} is incomplete ({lines.last.strip()!r})"
                 else:
+                    why = _one_line(exc)
+                    if fmt == "trc":
+                        why = _trc_reason(self.path, why)
                     raise InputError(
-                        f"{where}: cannot read this {FORMAT_NAMES[fmt]} log: {_one_line(exc)} "
+                        f"{where}: cannot read this {FORMAT_NAMES[fmt]} log: {why} "
                         f"({seen} frames read before)"
                     ) from None
             finally:
@@ -398,6 +449,7 @@ class LogSource:
                     rep.notes.extend(audit.notes)
                     if audit.truncated and rep.truncated is None:
                         rep.truncated = audit.truncated
+                self._told, self._done = None, self.size
                 with contextlib.suppress(Exception):
                     reader.stop()
         if rep.frames == 0:
@@ -444,7 +496,8 @@ class LogSource:
 
 
 def _fix_candump_error(msg: can.Message, lines: _Lines | None) -> None:
-    """Mark a candump error frame that python-can returned as an extended data frame."""
+    """Mark a candump error frame that python-can returned as an extended data frame, and
+    give a bus error frame the channel, error class and data bytes python-can leaves out."""
     if lines is None:
         return
     text = lines.last
@@ -453,11 +506,22 @@ def _fix_candump_error(msg: can.Message, lines: _Lines | None) -> None:
     if hash_at - begin != 8 or text[begin] in "01":
         return  # an extended data frame (ids are below 0x20000000)
     try:
-        if int(text[begin:hash_at], 16) & _CAN_ERR_FLAG:
-            msg.is_error_frame = True
-            msg.is_extended_id = False
+        ident = int(text[begin:hash_at], 16)
     except ValueError:
         return
+    if not ident & _CAN_ERR_FLAG:
+        return
+    if msg.is_error_frame:  # python-can's bus error frame: no channel, no id, no data
+        fields = text.split()
+        with contextlib.suppress(ValueError, IndexError):
+            msg.data = bytearray.fromhex(text[hash_at + 1 :].split()[0])
+            msg.dlc = len(msg.data)
+            msg.arbitration_id, msg.is_extended_id = ident & 0x1FFFFFFF, False
+            channel = fields[1]
+            msg.channel = int(channel) if channel.isdigit() else channel
+        return
+    msg.is_error_frame = True
+    msg.is_extended_id = False
 
 
 @dataclass
@@ -479,6 +543,15 @@ class LogSet:
 
     def warnings(self) -> list[str]:
         return [w for s in self.sources for w in s.report.warnings()]
+
+    @property
+    def size(self) -> int:
+        """Bytes of all the files on disk."""
+        return sum(s.size for s in self.sources)
+
+    def bytes_read(self) -> int:
+        """Bytes read so far of all the files (progress: :attr:`size` when done)."""
+        return sum(s.bytes_read() for s in self.sources)
 
 
 def _time(item: tuple[can.Message, float]) -> float:

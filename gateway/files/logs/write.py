@@ -101,6 +101,29 @@ class _ASCWriter(can.ASCWriter):
         return dt.strftime(self.FORMAT_DATE.format(f"{msec:03d}"))
 
 
+class _CandumpWriter(can.CanutilsLogWriter):
+    """python-can's candump writer, with error frames as the kernel gives them: their error
+    class as the id (python-can writes every one as a bus error) and their data bytes
+    (the controller's and the transceiver's details), on their own channel."""
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if not msg.is_error_frame:
+            super().on_message_received(msg)
+            return
+        if self.last_timestamp is None:
+            self.last_timestamp = msg.timestamp or 0.0
+        t = msg.timestamp
+        timestamp = self.last_timestamp if t is None or t < self.last_timestamp else t
+        channel = msg.channel if msg.channel is not None else self.channel
+        if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()):
+            channel = f"can{channel}"
+        ident = (msg.arbitration_id & _CAN_ERR_MASK) or _CAN_ERR_BUSERROR
+        data = bytes(msg.data or b"").hex().upper()
+        self.file.write(f"({timestamp:f}) {channel} {_CAN_ERR_FLAG | ident:08X}#{data}\n")
+
+
+_CAN_ERR_FLAG, _CAN_ERR_MASK, _CAN_ERR_BUSERROR = 0x20000000, 0x1FFFFFFF, 0x80
+
 _FRAME48 = struct.Struct("<4sHHLLLHHQHBBL8s")  # base + v1 object header + CAN message
 
 
@@ -192,7 +215,7 @@ class LogWriter:
         elif self.fmt == "asc":
             self._writer = _ASCWriter(f, self.start)
         else:
-            self._writer = can.CanutilsLogWriter(f)
+            self._writer = _CandumpWriter(f)
         return self
 
     def write(self, msg: can.Message, t: float) -> None:

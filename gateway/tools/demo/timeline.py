@@ -27,7 +27,7 @@ import can
 import numpy as np
 
 from gateway.core.pipeline import FaultEvent, Pipeline
-from gateway.core.stepper import Step
+from gateway.core.stepper import Gap, Step, max_gap_default
 from gateway.daemon.builder import Gateway
 from gateway.voter import VoterOutput
 
@@ -90,6 +90,13 @@ class Timeline:
         self._causes: dict[tuple[int, int], Cause] = {}
         self._cleared: dict[tuple[int, int], float] = {}  # lane -> when its last fault cleared
         self.last_event: tuple[float, FaultEvent] | None = None
+        self.gaps: list[Gap] = []  # pauses of the frames crossed (run_virtual)
+        self.in_gap = np.zeros(slots, dtype=bool)  # the slots a gap spanned: never stepped
+
+    def gap(self, gap: Gap, next_slot: int) -> None:
+        """A gap crossed; ``next_slot``: the slot after it."""
+        self.gaps.append(gap)
+        self.in_gap[max(0, next_slot - gap.slots) : max(0, min(next_slot, self.slots))] = True
 
     def _store(self, k: int, out: VoterOutput) -> None:
         if not self._out:  # shapes and dtypes from the first output
@@ -196,12 +203,26 @@ class Timeline:
 
 
 def run_virtual(
-    gw: Gateway, frames: Iterable[tuple[can.Message, float]], origin: float, slots: int
+    gw: Gateway,
+    frames: Iterable[tuple[can.Message, float]],
+    origin: float,
+    slots: int,
+    max_gap: float | None = None,
 ) -> Timeline:
-    """The stepping core on the frames' own times (a virtual clock): exact on any machine."""
+    """The stepping core on the frames' own times (a virtual clock): exact on any machine.
+
+    A pause of the frames longer than ``max_gap`` (default
+    :func:`gateway.core.stepper.max_gap_default`) is crossed as a replay crosses it
+    (:meth:`gateway.core.stepper.Stepper.cross`) and kept in :attr:`Timeline.gaps`."""
     stepper = gw.stepper(origin)
     timeline = Timeline(gw, slots)
-    for step in stepper.run(frames, until=origin + slots * gw.settings.period_s):
+    limit = max_gap_default(gw.config) if max_gap is None else max_gap
+
+    def on_gap(gap: Gap) -> None:
+        timeline.gap(gap, stepper.slot)
+
+    until = origin + slots * gw.settings.period_s
+    for step in stepper.run(frames, until=until, max_gap=limit, on_gap=on_gap):
         timeline.record(step, stepper.pipeline)
     return timeline
 
@@ -282,7 +303,7 @@ def check_real_time(
     n = timeline.slots if upto is None else max(0, min(upto, timeline.slots))
     values, valid = expected[0][:n], expected[1][:n]
     stepped = timeline.stepped[:n]
-    skipped = np.flatnonzero(~stepped).tolist()
+    skipped = np.flatnonzero(~stepped & ~timeline.in_gap[:n]).tolist()
     live = timeline.values[:n]
     same_values = (live == values) | (np.isnan(live) & np.isnan(values))
     same = same_values.all(axis=(1, 2)) & (timeline.valid_in[:n] == valid).all(axis=(1, 2))

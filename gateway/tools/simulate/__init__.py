@@ -66,6 +66,7 @@ def write_simulation(sim: Simulation, out: str | Path, fmt: str, truth: bool = T
                 "phase_s": sim.spec.phase_s,
                 "seed": sim.spec.seed,
                 "faults": sim.fault_intervals(),
+                "resets": sim.reset_list(),
             }
             with atomic_output(json_path) as f:
                 json.dump(doc, f, indent=1)

@@ -153,6 +153,8 @@ class Simulation:
                 if sig.kind == "csv":
                     _Csv.load(spec, sig)
             _check_e2e_faults(spec, var, config)
+        #: cycle -> the Reset frames that leave in it (a source's 0, then 1, then 0)
+        self._reset_frames = reset_frames(spec, config, db, rate)
 
     # -- values ---------------------------------------------------------------------
     def _signal(self, sig: SignalSpec, k: np.ndarray) -> np.ndarray:
@@ -289,6 +291,9 @@ class Simulation:
                 t_send = spec.start_s + tk + spec.phase_s
                 frames: list[tuple[can.Message, float]] = []
                 rows: list[TruthRow] = []
+                for ident, ext, data in self._reset_frames.get(kk, ()):
+                    msg = can.Message(arbitration_id=ident, is_extended_id=ext, data=data)
+                    frames.append((msg, t_send))
                 for v, var in enumerate(self.variables):
                     x, sent, valid, delay, e2e, truth, active = per_var[v]
                     xs = x[j].tolist()
@@ -335,6 +340,21 @@ class Simulation:
         while heap:
             t, _, frame = heapq.heappop(heap)
             yield frame, t
+
+    def reset_list(self) -> list[dict[str, Any]]:
+        """The scenario's Resets with their cycles and source (the ``.faults.json``)."""
+        out = []
+        for r in self.spec.resets:
+            source = reset_source(self.config, r, self.spec.source)
+            out.append(
+                {
+                    "at_s": r.at_s,
+                    "cycle": round(r.at_s * self.rate_hz),
+                    "variables": list(r.variables) if r.variables else None,
+                    "source": f"{source.message}.{source.signal}",
+                }
+            )
+        return out
 
     def fault_intervals(self) -> list[dict[str, Any]]:
         """Every fault of the scenario with its cycles (the ``.faults.json`` beside the log)."""
@@ -405,3 +425,58 @@ def truth_line(row: TruthRow) -> str:
     cells += ["1" if b else "0" for b in row.valid]
     cells += list(row.faults)
     return ",".join(cells) + "\n"
+
+
+def reset_source(config: Any, r: Any, source: str) -> Any:
+    """The config's Reset source (a :class:`SignalRef`) that resets exactly ``r.variables``
+    (all of them when None); a ConfigError naming the sources there are otherwise."""
+    names = [v.name for v in config.variables]
+    resets: dict[tuple[str, str], set[str]] = {}
+    refs: dict[tuple[str, str], Any] = {}
+    for var in config.variables:
+        for ref in var.reset:
+            resets.setdefault((ref.message, ref.signal), set()).add(var.name)
+            refs[(ref.message, ref.signal)] = ref
+    want = set(r.variables or names)
+    for key, those in resets.items():
+        if those == want:
+            return refs[key]
+    have = "; ".join(f"{m}.{sig}: {', '.join(sorted(v))}" for (m, sig), v in resets.items())
+    raise ConfigError(
+        f"{source}: {r.key}: no Reset source of {config.source} resets exactly "
+        f"{', '.join(sorted(want))} (its sources: {have or 'none'})"
+    )
+
+
+def reset_frames(
+    spec: Any, config: Any, db: Any, rate: float
+) -> dict[int, list[tuple[int, bool, bytes]]]:
+    """Per cycle, the Reset source frames of the scenario's Resets: each source at 0 in
+    cycle 0 (a source must be seen at 0 before its edge counts), at 1 in the Reset's
+    cycle, at 0 again in the next one."""
+    from gateway.canbus.dbc import find_message
+
+    out: dict[int, list[tuple[int, bool, bytes]]] = {}
+    if not spec.resets:
+        return out
+    levels: dict[str, dict[int, set[str]]] = {}  # message -> cycle -> signals at 1
+    for r in spec.resets:
+        ref = reset_source(config, r, spec.source)
+        if ref.e2e is not None:
+            raise ConfigError(
+                f"{spec.source}: {r.key}: the Reset source {ref.message}.{ref.signal} is E2E "
+                "protected; the simulator does not send protected Reset frames"
+            )
+        k = round(r.at_s * rate)
+        by_cycle = levels.setdefault(ref.message, {0: set()})
+        by_cycle.setdefault(k, set()).add(ref.signal)
+        by_cycle.setdefault(k + 1, set())
+    for message, by_cycle in levels.items():
+        m = find_message(db, message)
+        if m is None:  # pragma: no cover - the config check refuses it
+            raise ConfigError(f"{spec.source}: Reset message {message} is not in the DBC")
+        for k, high in sorted(by_cycle.items()):
+            values = {sig.name: (1 if sig.name in high else 0) for sig in m.signals}
+            data = bytes(m.encode(values, strict=False))
+            out.setdefault(k, []).append((m.frame_id, m.is_extended_frame, data))
+    return out

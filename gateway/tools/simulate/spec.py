@@ -112,6 +112,16 @@ class VariableSpec:
 
 
 @dataclass(frozen=True)
+class ResetSpec:
+    """A Reset the scenario's Reset source sends at ``at_s`` (a frame with the signal at 1,
+    the next cycle's at 0), for ``variables`` (None: a source that resets every variable)."""
+
+    at_s: float
+    variables: tuple[str, ...] | None
+    key: str
+
+
+@dataclass(frozen=True)
 class ScenarioSpec:
     source: str
     base: Path  # relative CSV files are relative to the scenario file
@@ -122,6 +132,7 @@ class ScenarioSpec:
     seed: int
     variables: tuple[VariableSpec, ...]
     description: str
+    resets: tuple[ResetSpec, ...] = ()
 
 
 def load_scenario(path: str | Path) -> ScenarioSpec:
@@ -150,10 +161,27 @@ def parse_scenario(data: Any, source: str, base: Path) -> ScenarioSpec:
             raise raw_vars.fail(str(name), "must be a variable name", name)
         variables.append(_variable(raw_vars.section(name), name, duration))
     raw_vars.done()
+    resets = tuple(
+        _reset(Section(r, f"{top.key_path('resets')}[{j}]", source), duration)
+        for j, r in enumerate(top.listing("resets", []))
+    )
     top.done()
     return ScenarioSpec(
-        source, base, duration, rate, start, phase, seed, tuple(variables), description
+        source, base, duration, rate, start, phase, seed, tuple(variables), description, resets
     )
+
+
+def _reset(s: Section, duration: float) -> ResetSpec:
+    at = s.number("at_s", ge=0)
+    if at >= duration:
+        raise s.fail("at_s", f"must be before the end of the scenario ({duration:g} s)", at)
+    raw = s.raw("variables", None)
+    if raw is not None and (
+        not isinstance(raw, list) or not raw or not all(isinstance(n, str) and n for n in raw)
+    ):
+        raise s.fail("variables", "must be a list of variable names", raw)
+    s.done()
+    return ResetSpec(at, None if raw is None else tuple(raw), s.path)
 
 
 def _variable(s: Section, name: str, duration: float) -> VariableSpec:
@@ -281,3 +309,10 @@ def check_against(spec: ScenarioSpec, names: tuple[str, ...], source: str) -> No
                 f"{spec.source}: variables.{var.name}: not a variable of {source} "
                 f"(variables: {', '.join(names)})"
             )
+    for r in spec.resets:
+        for name in r.variables or ():
+            if name not in names:
+                raise ConfigError(
+                    f"{spec.source}: {r.key}.variables: {name!r} is not a variable of {source} "
+                    f"(variables: {', '.join(names)})"
+                )

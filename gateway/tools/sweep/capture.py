@@ -11,8 +11,11 @@ voted with each parameter set, and the log is decoded once however many blocks o
 sets are stepped on it.
 
 The slot grid starts half a period before the first frame, as in ``quadvote
-replay``, and the last slot closed is the last frame's. Memory: 45 bytes per cycle
-(16 MB for an hour at 100 Hz).
+replay``, and the last slot closed is the last frame's. A pause longer than
+``max_gap`` is crossed in constant time as the replay crosses it
+(:meth:`gateway.core.stepper.Stepper.cross`): no rows for it, and the row after it
+is where the bank starts from power-on (:attr:`Inputs.power_on`) unless the state is
+carried. Memory: 45 bytes per cycle (16 MB for an hour at 100 Hz).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from gateway.core.pipeline import Pipeline, StepResult
-from gateway.core.stepper import Stepper
+from gateway.core.stepper import Gap, Stepper, max_gap_default
 from gateway.errors import InputError
 from gateway.files.logs import read_logs
 
@@ -48,6 +51,9 @@ class Inputs:
     log: dict[str, Any] = field(default_factory=dict)  # the log's report (gateway.files.logs)
     pipeline: dict[str, int] = field(default_factory=dict)  # the pipeline's counters
     warnings: list[str] = field(default_factory=list)
+    #: the rows the bank starts from power-on at (the first step after each gap crossed)
+    power_on: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    gaps: list[dict[str, Any]] = field(default_factory=list)  # start (log time), length_s, row
 
     @property
     def steps(self) -> int:
@@ -62,11 +68,14 @@ def capture(
     channel: str | None = None,
     start: float | None = None,
     stop: float | None = None,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    max_gap: float | None = None,
+    carry_state: bool = False,
 ) -> Inputs:
     """Step ``log`` through ``gateway`` (a :class:`gateway.daemon.builder.Gateway`: its config,
     DBC and stepping settings; a fresh pipeline is built for the log) and keep the
-    inputs of ``variable``. ``progress(frames)`` is called every 65 536 frames."""
+    inputs of ``variable``. ``progress(bytes_read, size)`` is called every 4 096 frames.
+    ``max_gap`` (default :func:`max_gap_default`), ``carry_state``: gaps, as the replay."""
     config, settings = gateway.config, gateway.settings
     names = [v.name for v in config.variables]
     v = names.index(variable)
@@ -90,11 +99,25 @@ def capture(
         raise InputError(f"{log}: the log holds no frames") from None
     first_t = first[1]
     stepper = Stepper(pipeline, settings, first_t - period / 2, stage=stage)
-    for _ in stepper.run(_counted(itertools.chain([first], frames), progress)):
+    gaps: list[dict[str, Any]] = []
+
+    def on_gap(gap: Gap) -> None:
+        gaps.append({"start": gap.start, "length_s": gap.length_s, "row": cap.n})
+
+    limit = max_gap_default(config) if max_gap is None else max_gap
+    counted = _counted(itertools.chain([first], frames), progress, logs)
+    for _ in stepper.run(counted, max_gap=limit, carry=carry_state, on_gap=on_gap):
         pass
     for _ in stepper.advance_to(stepper.deadline):  # the last frame's slot
         pass
     warnings = logs.warnings()
+    if gaps:
+        longest = max(g["length_s"] for g in gaps)
+        state = "the voter state carried" if carry_state else "the bank from power-on after each"
+        warnings.append(
+            f"{log}: {len(gaps)} gaps longer than {limit:g} s crossed "
+            f"(the longest {longest:.3f} s; {state})"
+        )
     out = cap.arrays()
     report = logs.reports[0].as_dict()
     return Inputs(
@@ -108,10 +131,16 @@ def capture(
         log=report,
         pipeline=pipeline.stats.as_dict(),
         warnings=warnings,
+        power_on=np.array([] if carry_state else [g["row"] for g in gaps], dtype=np.int64),
+        gaps=gaps,
     )
 
 
-def _counted(frames: Any, progress: Callable[[int], None] | None) -> Any:
+#: frames between two progress reports
+_EVERY = 4096
+
+
+def _counted(frames: Any, progress: Callable[[int, int], None] | None, logs: Any) -> Any:
     if progress is None:
         yield from frames
         return
@@ -119,10 +148,10 @@ def _counted(frames: Any, progress: Callable[[int], None] | None) -> Any:
     for item in frames:
         yield item
         n += 1
-        if n == _GROW:
-            progress(n)
+        if n == _EVERY:
+            progress(logs.bytes_read(), logs.size)
             n = 0
-    progress(n)
+    progress(logs.size, logs.size)
 
 
 class _Rows:

@@ -55,6 +55,8 @@ class SweepSpec:
     start: float | None = None
     stop: float | None = None
     scoring: Scoring = field(default_factory=Scoring)
+    max_gap: float | None = None  # a longer pause is a gap (None: the replay's default)
+    carry_state: bool = False  # the voter state across a gap (default: power-on)
 
     @property
     def n_sets(self) -> int:
@@ -131,7 +133,7 @@ def gateway_of(config: str, mode: str | None) -> Any:
 
 
 def log_inputs(
-    spec: SweepSpec, path: str, progress: Callable[[int], None] | None = None
+    spec: SweepSpec, path: str, progress: Callable[[int, int], None] | None = None
 ) -> tuple[Inputs, Truth | None, list[str]]:
     """The variable's inputs from one log, its ground truth, notes; kept for a few logs."""
     try:
@@ -142,7 +144,7 @@ def log_inputs(
         raise InputError(f"{path}: cannot read: {exc.strerror or exc}") from None
     key = (
         spec.config, spec.mode, spec.variable, spec.channel, spec.start, spec.stop,
-        path, st.st_mtime_ns, st.st_size,
+        spec.max_gap, spec.carry_state, path, st.st_mtime_ns, st.st_size,
     )  # fmt: skip
     held = _inputs.get(key)
     if held is not None:
@@ -166,6 +168,8 @@ def log_inputs(
         start=spec.start,
         stop=spec.stop,
         progress=progress,
+        max_gap=spec.max_gap,
+        carry_state=spec.carry_state,
     )
     held = (inputs, truth, notes)
     _inputs[key] = held
@@ -177,13 +181,13 @@ def log_inputs(
 def run_unit(
     spec: SweepSpec,
     unit: Unit,
-    progress: Callable[[int], None] | None = None,
-    frames: Callable[[int], None] | None = None,
+    progress: Callable[[float], None] | None = None,
+    frames: Callable[[int, int], None] | None = None,
 ) -> UnitResult:
     """Step the unit's sets on its log: the same function in a process and on a worker.
 
-    ``progress(lane_cycles)`` is called as the steps go, ``frames(n)`` as the log is
-    decoded (in-process only)."""
+    ``progress(fraction)`` is called as the steps go (the fraction of the unit's steps
+    done), ``frames(bytes_read, size)`` as the log is decoded (in-process only)."""
     began, cpu = time.perf_counter(), time.process_time()
     gw = gateway_of(spec.config, spec.mode)
     base = gw.config.variable(spec.variable).params
@@ -191,8 +195,14 @@ def run_unit(
     lanes = [spec.params(base, i) for i in range(unit.start, unit.stop)]
     lanes.append(spec.grid.baseline_params(base))  # the deviation's reference
     width = len(lanes)
-    tick = None if progress is None else (lambda steps: progress(steps * (width - 1)))
-    metrics = step_lanes(inputs, lanes, truth, spec.scoring, tick)
+    done = [0]
+
+    def tick(steps: int) -> None:
+        done[0] += steps
+        if progress is not None:
+            progress(done[0] / max(1, inputs.steps))
+
+    metrics = step_lanes(inputs, lanes, truth, spec.scoring, tick if progress else None)
     info = LogInfo(
         path=unit.path,
         steps=inputs.steps,
@@ -268,33 +278,41 @@ Outcome = tuple[Unit, "UnitResult | BaseException"]
 def run_local(
     spec: SweepSpec,
     units: Sequence[Unit],
-    progress: Callable[[int], None] | None = None,
-    note: Callable[[Unit, int | None], None] | None = None,
+    progress: Callable[[float], None] | None = None,
+    note: Callable[[Unit, tuple[int, int] | None], None] | None = None,
 ) -> Iterator[Outcome]:
     """Every unit in this process, in order; a log that fails skips its other blocks.
 
-    ``progress(lane_cycles)`` as the lanes step; ``note(unit, frames)`` as the log is
-    decoded (``frames`` read so far), then ``note(unit, None)`` as its lanes step."""
+    ``progress(units)`` as the work goes, in units (fractions of one as it is done: the
+    log's decoding is the first half of a unit that decodes it, the stepping the rest);
+    ``note(unit, (bytes_read, size))`` as the log is decoded, then ``note(unit, None)``
+    as its lanes step."""
     failed: set[int] = set()
     for unit in units:
         if unit.log in failed:
             continue
-        read = [0]
+        at = [0.0, 0.0]  # the unit's progress so far; where the stepping starts
 
-        def frames(n: int, unit: Unit = unit, read: list[int] = read) -> None:
-            read[0] += n
+        def move(to: float, at: list[float] = at) -> None:
+            if progress is not None and to > at[0]:
+                progress(to - at[0])
+            at[0] = max(at[0], to)
+
+        def frames(done: int, size: int, unit: Unit = unit, at: list[float] = at) -> None:
+            at[1] = 0.5  # this unit decodes its log: half of it
+            move(0.5 * done / max(1, size))
             if note is not None:
-                note(unit, read[0])
+                note(unit, (done, size))
 
-        def steps(n: int, unit: Unit = unit, read: list[int] = read) -> None:
-            if read[0] >= 0 and note is not None:
+        def steps(fraction: float, unit: Unit = unit, at: list[float] = at) -> None:
+            if at[0] <= at[1] and note is not None:
                 note(unit, None)
-            read[0] = -1
-            if progress is not None:
-                progress(n)
+            move(at[1] + (1.0 - at[1]) * fraction)
 
         try:
-            yield unit, run_unit(spec, unit, steps, frames)
+            result = run_unit(spec, unit, steps, frames)
+            move(1.0)
+            yield unit, result
         except (InputError, ConfigError, OSError) as exc:
             failed.add(unit.log)
             yield unit, exc

@@ -19,7 +19,6 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -30,6 +29,7 @@ import numpy as np
 
 from gateway.errors import ConfigError, InputError, QuadvoteError
 from gateway.files.logs.write import atomic_output
+from gateway.tools.progress import Progress
 from gateway.tools.sweep import report
 from gateway.tools.sweep.engine import (
     BLOCK,
@@ -87,32 +87,6 @@ def choose_variable(config: Any, grid: Grid, variable: str | None) -> str:
     return name
 
 
-class _Bar:
-    """A tqdm bar on stderr, off when stderr is not a terminal (or when told)."""
-
-    def __init__(self, enabled: bool | None, unit: str, total: int | None) -> None:
-        self.bar: Any = None
-        if enabled is False or (enabled is None and not sys.stderr.isatty()):
-            return
-        try:
-            from tqdm import tqdm  # type: ignore[import-untyped]
-        except ImportError:  # pragma: no cover - tqdm is a dependency
-            return
-        self.bar = tqdm(total=total, unit=unit, unit_scale=True, file=sys.stderr, leave=False)
-
-    def update(self, n: int) -> None:
-        if self.bar is not None:
-            self.bar.update(n)
-
-    def note(self, text: str) -> None:
-        if self.bar is not None:
-            self.bar.set_postfix_str(text, refresh=False)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
 def sweep(
     config: str | Path,
     logs: Sequence[str | Path],
@@ -131,6 +105,8 @@ def sweep(
     scheduler: str | None = None,
     progress: bool | None = None,
     plot: bool = False,
+    max_gap: float | None = None,
+    carry_state: bool = False,
     top: int = 10,
     on_failure: Callable[[str, str], None] | None = None,
 ) -> SweepResult:
@@ -160,6 +136,8 @@ def sweep(
         start=start,
         stop=stop,
         scoring=scoring,
+        max_gap=max_gap,
+        carry_state=carry_state,
     )
     baseline = len(g) if checked.baseline is None else checked.baseline
     paths = [str(Path(p).resolve()) for p in logs]
@@ -193,21 +171,21 @@ def sweep(
         if client is not None:
             from gateway.tools.sweep import fleet
 
-            bar = _Bar(progress, " units", len(units))
-            outcomes: Iterator[Outcome] = fleet.run_dask(client, spec, units, bar.update)
+            bar = Progress(progress, len(units), unit=" units", desc="sweep")
+            outcomes: Iterator[Outcome] = fleet.run_dask(client, spec, units, bar.add)
         else:
-            bar = _Bar(progress, " lane-cycles", None)
+            bar = Progress(progress, len(units), unit=" units", desc="sweep")
             blocks = math.ceil(spec.n_sets / size)
 
-            def note(unit: Any, frames: int | None) -> None:
+            def note(unit: Any, read: tuple[int, int] | None) -> None:
                 name = Path(unit.path).name
                 where = f"log {unit.log + 1}/{len(paths)} {name}"
-                if frames is not None:
-                    bar.note(f"{where}: decoding, {frames:,} frames")
+                if read is not None:
+                    bar.note(f"{where}: decoding, {read[0] / 1e6:.1f} of {read[1] / 1e6:.1f} MB")
                 else:
                     bar.note(f"{where}: block {unit.block + 1}/{blocks}")
 
-            outcomes = run_local(spec, units, bar.update, note)
+            outcomes = run_local(spec, units, bar.add, note)
         stack.callback(bar.close)
         failed: dict[int, str] = {}
         infos: dict[int, Any] = {}

@@ -199,10 +199,14 @@ def step_lanes(
     rs = np.broadcast_to(inputs.reset[:, None], (n, lanes))
     mis, rng, flg, osc, inst = (bufs[k] for k in (*SIGNAL_KINDS, "inst"))
     step = bank.step
+    power_on = set(inputs.power_on.tolist())  # rows after a gap: the bank from power-on
+    fresh = VoterBank(list(params)).state if power_on else None
     for c0 in range(0, n, k_max):
         m = min(k_max, n - c0)
         for i in range(m):
             j = c0 + i
+            if fresh is not None and j in power_on:
+                bank.state = fresh
             out = step(xs[j], vs[j], rs[j])
             voted[i] = out.voted
             quality[i] = out.quality
