@@ -78,11 +78,13 @@ def _line_of(path: Path, prefix: str) -> int | None:
     return None
 
 
+_TOO_BIG = r"Standard frame id 0x([0-9A-Fa-f]+) is more than 11 bits in message (\S+?)\.?$"
+
+
 def _explain(path: Path, reason: str, strict: bool) -> str:
     """What cantools refuses, said with the file's line and what to try (the two refusals
     public DBC files hit most: an 11-bit id too big, a value table of no message)."""
-    big = re.search(r"Standard frame id 0x([0-9A-Fa-f]+) is more than 11 bits in message (\S+?)\.?$",
-                    reason)  # fmt: skip
+    big = re.search(_TOO_BIG, reason)
     if big:
         frame_id, name = int(big.group(1), 16), big.group(2)
         line = _line_of(path, f"BO_ {frame_id} {name}")

@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from gateway.cli.argtypes import add_progress
+
 HELP = "write the sensor frames of a fault-injection scenario as a BLF, ASC or candump log"
 
 
@@ -26,6 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-truth", action="store_true", help="write the log only, no ground truth files"
     )
+    add_progress(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,8 +50,14 @@ def run(args: argparse.Namespace) -> int:
             )
     gw = load(args.config)
     config, db = gw.config, gw.db
+    from gateway.tools.progress import Progress
+
     sim = Simulation(load_scenario(args.scenario), config, db)
-    frames = write_simulation(sim, args.output, fmt, truth=not args.no_truth)
+    bar = Progress(args.progress, sim.n_cycles, unit=" cycles", desc="simulate")
+    try:
+        frames = write_simulation(sim, args.output, fmt, truth=not args.no_truth, progress=bar.to)
+    finally:
+        bar.close()
     csv_path, json_path = truth_paths(args.output)
     print(
         f"{args.output}: {frames} frames, {sim.n_cycles} cycles at {sim.rate_hz:g} Hz"

@@ -319,6 +319,13 @@ def replay(
         for msg, t in logs:
             key = msg.arbitration_id | 0x80000000 if msg.is_extended_id else msg.arbitration_id
             per_id[key] += 1
+            n += 1
+            if n % PROGRESS_EVERY == 0:
+                bar.to(logs.bytes_read())
+            if key in own and not (msg.is_remote_frame or msg.is_error_frame):
+                own_seen[key] += 1
+                if not keep_own:
+                    continue  # as if it were not in the log: no time, no output
             if stepper is None:
                 # the slot grid: half a period before the first frame replayed (after --start)
                 stepper = Stepper(pipeline, settings, t - period / 2, resets=schedule)
@@ -331,14 +338,7 @@ def replay(
                 for step in stepper.advance_to(t):
                     on_step(step)
             last = t
-            n += 1
-            if n % PROGRESS_EVERY == 0:
-                bar.to(logs.bytes_read())
-            if key in own and not (msg.is_remote_frame or msg.is_error_frame):
-                own_seen[key] += 1
-                if not keep_own:
-                    continue
-            elif key in known:
+            if key in known:
                 if out_channel[0] is None:
                     out_channel[0] = msg.channel
                 lanes_of.see(key, msg.channel)
@@ -346,8 +346,11 @@ def replay(
             step = stepper.feed(msg, t)
             if step is not None:
                 on_step(step)
-        if stepper is None:  # pragma: no cover - read_logs refuses an empty log
-            raise InputError(f"{log_names[0]}: the log holds no frames")
+        if stepper is None:  # read_logs refuses an empty log: these were all our own
+            raise InputError(
+                f"{log_names[0]}: the log holds no frames but the gateway's own outputs "
+                "(--keep-own-frames replays them)"
+            )
         for step in stepper.advance_to(stepper.deadline):  # the last frame's slot
             on_step(step)
         bar.to(logs.size)

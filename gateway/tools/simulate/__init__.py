@@ -14,6 +14,7 @@ docs/replay.md).
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -28,9 +29,16 @@ def truth_paths(out: str | Path) -> tuple[Path, Path]:
     return stem.with_name(stem.name + ".truth.csv"), stem.with_name(stem.name + ".faults.json")
 
 
-def write_simulation(sim: Simulation, out: str | Path, fmt: str, truth: bool = True) -> int:
+def write_simulation(
+    sim: Simulation,
+    out: str | Path,
+    fmt: str,
+    truth: bool = True,
+    progress: Callable[[int], None] | None = None,
+) -> int:
     """The log (``fmt`` blf, asc or log) and, with ``truth``, its ground truth; returns the
-    number of frames. Every file appears complete or not at all."""
+    number of frames. Every file appears complete or not at all. ``progress(cycles)``:
+    the cycles written so far, every 256 cycles and at the end."""
     import contextlib
     import heapq
 
@@ -44,7 +52,9 @@ def write_simulation(sim: Simulation, out: str | Path, fmt: str, truth: bool = T
             table.write(",".join(TRUTH_COLUMNS) + "\n")
         heap: list[Any] = []
         seq = 0
-        for _, tk, frames, rows in sim.cycles():
+        for k, tk, frames, rows in sim.cycles():
+            if progress is not None and k % 256 == 0:
+                progress(k)
             now = sim.spec.start_s + tk + sim.spec.phase_s
             for frame, t in frames:
                 heapq.heappush(heap, (t, seq, frame))
@@ -57,6 +67,8 @@ def write_simulation(sim: Simulation, out: str | Path, fmt: str, truth: bool = T
         while heap:
             t, _, frame = heapq.heappop(heap)
             log.write(frame, t)
+        if progress is not None:
+            progress(sim.n_cycles)
         if truth:
             doc = {
                 "scenario": sim.spec.source,
