@@ -71,6 +71,7 @@ class _Checker(InputChecks, OutputChecks):
         self.reset_conditions()
         self.status_checks()
         self.e2e_status_checks()
+        self.bus_status_checks()
         self.id_checks()
         self.lenient_warning()
         return self.report

@@ -5,14 +5,15 @@ the config expects, and no other output's. Each role's signal must fit what it
 carries: a voted or faded signal whose bit width cannot hold the variable's range
 (and 0) is an error, one whose DBC ``[min|max]`` does not cover it a warning; the
 quality, counters and flags are unsigned integers of their widths. A signal no
-role fills is a warning. The E2E status frame must have the pages ``quadvote dbc``
-writes.
+role fills is a warning. The E2E status frame and the bus status frame must have the
+pages ``quadvote dbc`` writes.
 """
 
 from __future__ import annotations
 
 from cantools.database.can import Message, Signal
 
+from gateway.canbus.bus_page import BUS_PAGE_FIELDS, bus_mux, bus_signal
 from gateway.canbus.check_base import CheckerBase
 from gateway.canbus.dbc import (
     find_message,
@@ -181,42 +182,69 @@ class OutputChecks(CheckerBase):
         cfg = self.config.e2e_status
         if cfg is None or (not cfg.explicit and find_message(self.db, cfg.message) is None):
             return  # none, or the default and the DBC has none: not sent
-        msg = self.sent_message(cfg.key, cfg.message, cfg.frame_id, multiplexed=True)
-        if msg is None:
-            return
-        mux = self.signal(f"{cfg.key}.prefix", msg, f"{cfg.prefix}_E2EPage")
-        if mux is None:
-            return
         pages = [
-            (v, lane, var.name)
+            (
+                page_of(v, lane),
+                f"{var.name} lane {lane + 1}",
+                [(page_signal(var.name, lane, pf), 3 if pf.name == "state" else 1)
+                 for pf in E2E_PAGE_FIELDS],
+            )  # fmt: skip
             for v, var in enumerate(self.config.variables)
             for lane, sensor in enumerate(var.sensors)
             if sensor.e2e is not None
         ]
-        top = page_of(pages[-1][0], pages[-1][1])
+        self.paged_checks(cfg.key, cfg.message, cfg.frame_id, f"{cfg.prefix}_E2EPage", pages)
+
+    def bus_status_checks(self) -> None:
+        """The bus status frame: a page per bus of unsigned integer signals, multiplexed
+        by ``<prefix>_BusPage`` (the layout ``quadvote dbc`` writes; docs/config.md)."""
+        cfg = self.config.bus_status
+        if cfg is None or (not cfg.explicit and find_message(self.db, cfg.message) is None):
+            return  # none, or the default and the DBC has none: not sent
+        pages = [
+            (page, f"bus {name}", [(bus_signal(cfg.prefix, name, f), 1) for f in BUS_PAGE_FIELDS])
+            for page, name in enumerate(self.config.bus_names)
+        ]
+        self.paged_checks(cfg.key, cfg.message, cfg.frame_id, bus_mux(cfg.prefix), pages)
+
+    def paged_checks(
+        self,
+        key: str,
+        message: str,
+        frame_id: int | None,
+        mux_name: str,
+        pages: list[tuple[int, str, list[tuple[str, int]]]],
+    ) -> None:
+        """A multiplexed status frame: ``mux_name`` selects each page (number, what it is
+        about, its signals with their least width), every signal an unsigned integer of
+        its page only."""
+        msg = self.sent_message(key, message, frame_id, multiplexed=True)
+        if msg is None:
+            return
+        mux = self.signal(f"{key}.prefix", msg, mux_name)
+        if mux is None:
+            return
+        top = max(page for page, _, _ in pages)
         if not mux.is_multiplexer or not is_integer_signal(mux) or (1 << mux.length) <= top:
             self.report.error(
-                f"{cfg.key}.prefix",
+                f"{key}.prefix",
                 f"signal {mux.name} must be the multiplexer of {msg.name}, an unsigned integer "
                 f"that holds page {top}",
             )
             return
         mapped = {mux.name}
-        for v, lane, name in pages:
-            page = page_of(v, lane)
-            for pf in E2E_PAGE_FIELDS:
-                sname = page_signal(name, lane, pf)
+        for page, about, signals in pages:
+            where = f"page {page} ({about})"
+            for sname, width in signals:
                 sig = find_signal(msg, sname)
-                where = f"page {page} ({name} lane {lane + 1})"
                 if sig is None:
                     self.report.error(
-                        f"{cfg.key}.message",
+                        f"{key}.message",
                         f"signal {sname!r} of {where} is not in {msg.name}; quadvote dbc "
                         "writes the frame",
                     )
                     continue
                 mapped.add(sname)
-                width = 3 if pf.name == "state" else 1
                 if (
                     list(sig.multiplexer_ids or ()) != [page]
                     or not is_integer_signal(sig)
@@ -224,8 +252,8 @@ class OutputChecks(CheckerBase):
                     or sig.length < width
                 ):
                     self.report.error(
-                        f"{cfg.key}.message",
+                        f"{key}.message",
                         f"signal {sname} must be an unsigned integer of {where} only "
                         f"({mux.name} = {page})",
                     )
-        self.unmapped(f"{cfg.key}.message", msg, mapped)
+        self.unmapped(f"{key}.message", msg, mapped)

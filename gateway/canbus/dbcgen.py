@@ -30,6 +30,8 @@ the same functions, so the two can never drift apart.
   source protects it.
 * **E2E status**: for a config with protected inputs, the multiplexed E2E status
   frame of :data:`gateway.canbus.e2e.E2E_PAGE_FIELDS`: one page per protected sensor.
+* **Bus status**: for a config with redundant buses, the multiplexed bus status
+  frame of :data:`gateway.canbus.bus_page.BUS_PAGE_FIELDS`: one page per bus.
 
 The definitions are :class:`~gateway.canbus.dbctext.MessageDef` objects;
 :mod:`gateway.canbus.dbctext` writes them as DBC text.
@@ -44,6 +46,7 @@ from dataclasses import dataclass, field
 
 from cantools.database.can import Database, Signal
 
+from gateway.canbus.bus_page import BUS_PAGE_BITS, BUS_PAGE_FIELDS, bus_mux, bus_signal
 from gateway.canbus.dbc import FD_LENGTHS, find_message, find_signal, frame_key
 from gateway.canbus.dbctext import NO_NODE, MessageDef, SignalDef, num
 from gateway.canbus.e2e import E2E_PAGE_BITS, E2E_PAGE_FIELDS, page_of, page_signal
@@ -421,6 +424,39 @@ def e2e_status_message(
     )
 
 
+def bus_status_message(
+    config: GatewayConfig, frame_id: int, *, nodes: Nodes, cycle_ms: int | None
+) -> MessageDef:
+    """The bus status frame: one page per bus (gateway.canbus.bus_page's page layout)."""
+    cfg = config.bus_status
+    assert cfg is not None
+    receivers = nodes.consumers or (NO_NODE,)
+    names = config.bus_names
+    mux = _signal(
+        bus_mux(cfg.prefix), 0, BUS_PAGE_BITS, receivers,
+        "The bus this page is about: its position in the config's bus list, from 0.",
+        (1 << BUS_PAGE_BITS) - 1, tuple(enumerate(names)),
+    )  # fmt: skip
+    signals = [dataclasses.replace(mux, mux="M")]
+    for page, name in enumerate(names):
+        for f in BUS_PAGE_FIELDS:
+            sd = _signal(
+                bus_signal(cfg.prefix, name, f), f.start, f.bits, receivers,
+                f"{f.text[:-1]}: bus {name}.", (1 << f.bits) - 1, f.choices,
+            )  # fmt: skip
+            signals.append(dataclasses.replace(sd, mux=f"m{page}"))
+    return MessageDef(
+        cfg.message,
+        frame_id,
+        8,
+        nodes.gateway,
+        tuple(signals),
+        "Health of each redundant bus: one page per bus, the next page with every status "
+        "frame; counters since start, saturating (the frame counter wraps).",
+        cycle_ms,
+    )
+
+
 # --------------------------------------------------------------------------- planning
 
 
@@ -527,6 +563,8 @@ def plan(
     statuses = [st for st in config.status_messages if find_message(db, st.message) is None]
     es = config.e2e_status
     e2e_status = es if es is not None and find_message(db, es.message) is None else None
+    bs = config.bus_status
+    bus_status = bs if bs is not None and find_message(db, bs.message) is None else None
     for var in outputs:
         ids.reserve(var.output.frame_id, var.output.message, f"{src}{var.output.key}.frame_id")
     for name, (_signals, fid, key) in resets.items():
@@ -535,6 +573,8 @@ def plan(
         ids.reserve(st.frame_id, st.message, f"{src}{st.key}.frame_id")
     if e2e_status is not None:
         ids.reserve(e2e_status.frame_id, e2e_status.message, f"{src}e2e_status.frame_id")
+    if bus_status is not None:
+        ids.reserve(bus_status.frame_id, bus_status.message, f"{src}bus_status.frame_id")
     out: list[MessageDef] = []
     for var in outputs:
         inputs = []
@@ -583,4 +623,7 @@ def plan(
     if e2e_status is not None:
         fid = ids.take(e2e_status.frame_id, e2e_status.message, f"{src}e2e_status")
         out.append(e2e_status_message(config, fid, nodes=nodes, cycle_ms=status_cycle))
+    if bus_status is not None:
+        fid = ids.take(bus_status.frame_id, bus_status.message, f"{src}bus_status")
+        out.append(bus_status_message(config, fid, nodes=nodes, cycle_ms=status_cycle))
     return out

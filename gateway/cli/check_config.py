@@ -110,9 +110,23 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{config.source}: OK: {len(config.variables)} variable(s) "
         f"({', '.join(v.name for v in config.variables)}), {len(sensors)} input frames"
-        f"{status}, {config.bus.interface} {config.bus.channel}"
-        f"{' FD' if config.bus.fd else ''}, {config.rate_hz:g} Hz {config.mode} mode{warn}"
+        f"{status}, {_buses(config, db)}, {config.rate_hz:g} Hz {config.mode} mode{warn}"
     )
     if report.warnings and args.strict:
         return 1
     return 0
+
+
+def _buses(config: Any, db: Any) -> str:
+    """The bus, or each redundant bus by name, and the bus status frame if sent."""
+    from gateway.canbus.dbc import format_id
+
+    texts = [f"{b.interface} {b.channel}{' FD' if b.fd else ''}" for b in config.buses]
+    if len(config.buses) == 1:
+        return texts[0]
+    text = "buses " + ", ".join(f"{b.name} ({t})" for b, t in zip(config.buses, texts))
+    bs = config.bus_status
+    if bs is not None and (bs.explicit or bs.message in {m.name for m in db.messages}):
+        msg = db.get_message_by_name(bs.message)
+        text += f", bus status {msg.name} ({format_id(msg)}, {len(config.buses)} pages)"
+    return text

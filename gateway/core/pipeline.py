@@ -45,11 +45,13 @@ from can.typechecking import CanFilter
 from cantools.database.can import Database
 
 from gateway.canbus import codec
+from gateway.canbus.bus_page import BusStatusEncoder
 from gateway.canbus.check import require_valid
 from gateway.canbus.dbc import find_message
 from gateway.canbus.e2e import REASONS, Reason
 from gateway.canbus.e2e_profile import uses_e2e
 from gateway.core.events import FaultDiff, FaultEvent, e2e_events
+from gateway.core.redundancy import BusPlan, Redundancy
 from gateway.core.reset import LocalAnswer, ResetDecision, ResetGate
 from gateway.core.routes import (
     CAN_ERR_BUSOFF,
@@ -128,6 +130,18 @@ class Pipeline(SampleTable):
             if e2e_status is not None and find_message(db, e2e_status.message) is not None
             else None
         )
+        #: redundant buses: acceptance and dedupe per frame (gateway.core.redundancy)
+        self.redundancy = (
+            Redundancy(BusPlan.of(config, db), config.period_s) if len(config.buses) > 1 else None
+        )
+        bus_status = config.bus_status
+        self._bus_status = (
+            BusStatusEncoder(config, db)
+            if bus_status is not None and find_message(db, bus_status.message) is not None
+            else None
+        )
+        #: a bus is silent (not Up in the bus status frame) after this long without a frame
+        self.silent_s = max(s.timeout_s for v in config.variables for s in v.sensors)
         self._faults = FaultDiff(self.names)
         self._last_output: Any = None
         #: the inputs the newest :meth:`step` voted
@@ -159,6 +173,9 @@ class Pipeline(SampleTable):
     # -- frames in ----------------------------------------------------------------
     def feed(self, msg: can.Message, t: float) -> None:
         """Take one received frame; never raises for anything the bus can deliver."""
+        red = self.redundancy
+        if red is not None and not red.admit(msg, t):
+            return  # from a bus its sensors do not name, or another bus's copy
         st = self.stats
         st.frames += 1
         if msg.is_error_frame:
@@ -371,6 +388,45 @@ class Pipeline(SampleTable):
         counts = self.e2e_counts
         return enc.encode(self.e2e_verdict, counts, counts.any(axis=2))
 
+    def bus_values(
+        self, t: float, live: Sequence[Mapping[str, int]] | None = None
+    ) -> list[dict[str, int]]:
+        """Each bus's health at ``t`` (the bus status frame's fields: gateway.canbus.bus_page),
+        from the frames fed; ``live[bus]`` (the live loop's: disconnects, receive errors, up)
+        completes them."""
+        red = self.redundancy
+        if red is None:  # one bus: what the pipeline counted
+            st = self.stats
+            counts = [{"frames": st.frames, "error_frames": st.error_frames,
+                       "bus_off": st.bus_off, "bus_off_now": int(self.bus_off)}]  # fmt: skip
+            last = [float(self.t_last.max())]  # the newest sample (no per-frame stamp)
+        else:
+            counts = [c.as_dict() for c in red.counts]
+            last = [c.last_t for c in red.counts]
+        out = []
+        for i, c in enumerate(counts):
+            silent = t - last[i]
+            more = dict(live[i]) if live is not None else {}
+            values = {
+                "frames": c["frames"],
+                "bus_off": c["bus_off"],
+                "bus_off_now": c["bus_off_now"],
+                "errors": c["error_frames"] + more.pop("recv_errors", 0),
+                "silent_ms": int(silent * 1000) if silent < 1e6 else 1 << 30,
+                "up": int(silent <= self.silent_s),
+                "disconnects": 0,
+            }
+            values.update(more)
+            out.append(values)
+        return out
+
+    def bus_status_frame(
+        self, t: float, live: Sequence[Mapping[str, int]] | None = None
+    ) -> can.Message | None:
+        """The next page of the bus status frame (None if the config or DBC has none)."""
+        enc = self._bus_status
+        return None if enc is None else enc.encode(self.bus_values(t, live))
+
     # -- reload -------------------------------------------------------------------------
     def take_over(self, old: Pipeline) -> None:
         """Continue from ``old`` (SIGHUP reload): samples, pending resets and fault history
@@ -422,3 +478,5 @@ class Pipeline(SampleTable):
             if old.names[d.variable] in index
         ]
         self._bus_off_seen = old._bus_off_seen
+        if self.redundancy is not None and old.redundancy is not None:
+            self.redundancy.take_over(old.redundancy)

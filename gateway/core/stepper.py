@@ -319,13 +319,25 @@ class Stepper:
         default to :meth:`counters` (the live loop adds its own and the bus's)."""
         return self.pipeline.status_frame(self.counters() if counters is None else counters)
 
-    def status_frames(self, counters: Mapping[str, int] | None = None) -> list[can.Message]:
+    def status_frames(
+        self,
+        counters: Mapping[str, int] | None = None,
+        buses: Sequence[Mapping[str, int]] | None = None,
+    ) -> list[can.Message]:
         """What is due with the status after a step: the status frame, the health frame and
-        the next page of the E2E status frame, those the config has."""
+        the next pages of the E2E status frame and of the bus status frame, those the
+        config has. ``buses``: the live loop's counts per bus (disconnects, up ...)."""
         c = self.counters() if counters is None else counters
-        frames = self.pipeline.status_frames(c)
-        page = self.pipeline.e2e_status_frame()
-        return frames if page is None else [*frames, page]
+        pipeline = self.pipeline
+        frames = pipeline.status_frames(c)
+        page = pipeline.e2e_status_frame()
+        if page is not None:
+            frames.append(page)
+        t = self._last_t if self._last_t is not None else self.origin
+        bus_page = pipeline.bus_status_frame(t, buses)
+        if bus_page is not None:
+            frames.append(bus_page)
+        return frames
 
     # -- reload -------------------------------------------------------------------------
     def swap(self, pipeline: Pipeline, settings: LoopSettings) -> Swapped:

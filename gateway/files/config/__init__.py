@@ -24,13 +24,15 @@ the DBC; a defaulted optional one (faded, fault bits, counter ...) is simply not
 sent when the message has no such signal. ``null`` switches an optional one off.
 
 One module per section of the file, so that a reader finds a key's rules in one
-place: ``top`` (the top level, ``bus``, ``realtime`` and :class:`GatewayConfig`),
+place: ``top`` (the top level, ``realtime`` and :class:`GatewayConfig`), ``buses``
+(``bus``: one bus or a list of redundant ones, ``bus_status``),
 ``variables`` (the sensors, validity, parameters), ``outputs``, ``status`` (the
 status frames and their roles), ``reset`` (the Reset sources and ``reset_policy``),
 ``e2e`` (the ``e2e`` mappings) and ``values`` (names, frame ids, paths and timeouts
 that several sections read). This package is the entry point: import from here.
 """
 
+from gateway.files.config.buses import BusConfig, BusStatusConfig
 from gateway.files.config.e2e import E2EConfig
 from gateway.files.config.outputs import OutputConfig, OutputSignal
 from gateway.files.config.reset import SignalRef
@@ -44,7 +46,6 @@ from gateway.files.config.status import (
 )
 from gateway.files.config.top import (
     MODES,
-    BusConfig,
     GatewayConfig,
     RealtimeConfig,
     default_config,
@@ -59,6 +60,7 @@ __all__ = [
     "STATUS_ROLES",
     "WRAPPING_STATUS",
     "BusConfig",
+    "BusStatusConfig",
     "E2EConfig",
     "E2EStatusConfig",
     "GatewayConfig",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from gateway.files.config.buses import read_bus_names
 from gateway.files.config.e2e import E2EConfig, parse_e2e
 from gateway.files.config.values import NAME_RE, dbc_name, optional_frame_id
 from gateway.files.schema import Section
@@ -39,6 +40,7 @@ class OutputConfig:
     key: str
     frame_id: int | None = None  # the id to generate it with and to expect; None: any
     e2e: E2EConfig | None = None  # protection of the output frames
+    buses: tuple[str, ...] | None = None  # sent on these buses; None: every bus
 
 
 def parse_output(s: Section, var_name: str) -> OutputConfig:
@@ -72,5 +74,6 @@ def parse_output(s: Section, var_name: str) -> OutputConfig:
         e2e = parse_e2e(section, prefix, signal_keys=True)
         if e2e.profile == 0:
             raise section.fail("profile", "must be 1 or 2 for an output (alive has no CRC)")
+    buses = read_bus_names(s)
     s.done()
-    return OutputConfig(message, tuple(signals), s.path, frame_id, e2e)
+    return OutputConfig(message, tuple(signals), s.path, frame_id, e2e, buses)

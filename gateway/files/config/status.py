@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from gateway.files.config.buses import read_bus_names
 from gateway.files.config.outputs import OutputSignal
 from gateway.files.config.values import dbc_name, optional_frame_id
 from gateway.files.schema import Section
@@ -135,6 +136,7 @@ class StatusConfig:
     prefix: str = "QV"
     #: the roles ``quadvote dbc`` gives a signal of this message when it generates it
     generated: frozenset[str] = frozenset(r.name for r in STATUS_ROLES if r.generated)
+    buses: tuple[str, ...] | None = None  # sent on these buses; None: every bus
 
 
 @dataclass(frozen=True)
@@ -176,6 +178,7 @@ def parse_status(top: Section) -> tuple[StatusConfig, ...]:
         items = [(value, "status")]
     # (section, message, prefix, frame_id, signals section, explicit names)
     parsed: list[tuple[Section, str, str, int | None, Section, dict[str, str | None]]] = []
+    buses: list[tuple[str, ...] | None] = []
     named: dict[str, str] = {}  # role -> the key that put it on a signal
     for raw, key in items:
         s = Section({"message": raw} if isinstance(raw, str) else raw, key, top.source)
@@ -200,6 +203,7 @@ def parse_status(top: Section) -> tuple[StatusConfig, ...]:
                 named[role.name] = where
         names.done()
         frame_id = optional_frame_id(s)
+        buses.append(read_bus_names(s))
         s.done()
         for earlier in parsed:
             if earlier[1] == message:
@@ -226,7 +230,9 @@ def parse_status(top: Section) -> tuple[StatusConfig, ...]:
                     OutputSignal(role.name, None, name, False, False, names.key_path(role.name))
                 )
         out.append(
-            StatusConfig(message, tuple(signals), s.path, frame_id, prefix, frozenset(generated))
+            StatusConfig(
+                message, tuple(signals), s.path, frame_id, prefix, frozenset(generated), buses[i]
+            )
         )
     return tuple(out)
 

@@ -1,6 +1,6 @@
 """The config's top level and the :class:`GatewayConfig` that holds every section.
 
-Reads ``dbc``, ``bus``, ``rate_hz``, ``mode``, ``realtime``, ``record`` and the
+Reads ``dbc``, ``bus`` (through :mod:`gateway.files.config.buses`), ``rate_hz``, ``mode``, ``realtime``, ``record`` and the
 status cadence itself, hands each other section to its own module, and runs the
 checks across sections (a Reset source against the sensor messages, the E2E status
 frame against the protected variables) once they are all read.
@@ -9,14 +9,19 @@ frame against the protected variables) once they are all read.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any
 
 from gateway.core.reset import ResetPolicy
 from gateway.errors import ConfigError
+from gateway.files.config.buses import (
+    BusConfig,
+    BusStatusConfig,
+    check_bus_names,
+    parse_bus_status,
+    parse_buses,
+)
 from gateway.files.config.reset import (
     SignalRef,
     check_reset_sources,
@@ -36,24 +41,6 @@ from gateway.files.yamlfile import read_yaml
 
 #: frames are voted on a timer, or as soon as every fresh sample of the cycle is in
 MODES = ("timer", "frame")
-
-#: can.Bus arguments that have their own keys and may not hide in bus.options
-_BUS_OWN_KEYS = ("interface", "channel", "fd", "bitrate", "resume_s")
-
-
-@dataclass(frozen=True)
-class BusConfig:
-    """The python-can bus, always opened with an explicit interface and channel
-    (:func:`gateway.canbus.bus.bus_kwargs` turns it into ``can.Bus`` arguments)."""
-
-    interface: str = "socketcan"
-    channel: str | int = "vcan0"
-    fd: bool = False
-    bitrate: int | None = None
-    options: Mapping[str, Any] = dataclasses.field(default_factory=lambda: MappingProxyType({}))
-    #: after an outage, voting resumes within this many seconds of the link coming back
-    resume_s: float = 0.5
-
 
 @dataclass(frozen=True)
 class RealtimeConfig:
@@ -87,6 +74,17 @@ class GatewayConfig:
     #: the second status message (the health frame: the counters the heartbeat has no
     #: room for), sent with the status frame
     health: StatusConfig | None = None
+    #: every bus, in the config's order (one: ``(bus,)``); ``bus`` is the first
+    buses: tuple[BusConfig, ...] = ()
+    bus_status: BusStatusConfig | None = None  # the bus status frame (a page per bus)
+
+    def __post_init__(self) -> None:
+        if not self.buses:
+            object.__setattr__(self, "buses", (self.bus,))
+
+    @property
+    def bus_names(self) -> tuple[str, ...]:
+        return tuple(b.name for b in self.buses)
 
     @property
     def period_s(self) -> float:
@@ -107,13 +105,32 @@ class GatewayConfig:
     def with_bus(
         self, interface: str | None = None, channel: str | int | None = None
     ) -> GatewayConfig:
-        """This config with the bus interface and/or channel replaced (CLI overrides)."""
-        bus = self.bus
+        """This config with the bus interface and/or channel replaced (CLI overrides).
+
+        With several buses, ``interface`` applies to each and ``channel`` is refused:
+        one channel cannot name two buses (:meth:`with_channels` can)."""
+        if channel is not None and len(self.buses) > 1:
+            raise ConfigError(
+                f"{self.source}: a channel override names one bus, but bus lists "
+                f"{len(self.buses)} ({', '.join(self.bus_names)}): set their channels in the config"
+            )
+        buses = self.buses
         if interface is not None:
-            bus = dataclasses.replace(bus, interface=interface)
+            buses = tuple(dataclasses.replace(b, interface=interface) for b in buses)
         if channel is not None:
-            bus = dataclasses.replace(bus, channel=channel)
-        return dataclasses.replace(self, bus=bus)
+            buses = (dataclasses.replace(buses[0], channel=channel),)
+        return dataclasses.replace(self, bus=buses[0], buses=buses)
+
+    def with_channels(self, channels: dict[str, str | int], interface: str | None = None
+                      ) -> GatewayConfig:  # fmt: skip
+        """This config with each named bus on another channel (tests, the bench)."""
+        buses = tuple(
+            dataclasses.replace(
+                b, channel=channels.get(b.name, b.channel), interface=interface or b.interface
+            )
+            for b in self.buses
+        )
+        return dataclasses.replace(self, bus=buses[0], buses=buses)
 
 
 # ---------------------------------------------------------------------------- reading
@@ -136,7 +153,7 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
     top = Section(data, source=source)
     dbc = _dbc_files(top, base)
     dbc_strict = top.boolean("dbc_strict", True)
-    bus = _bus(top)
+    buses = parse_buses(top)
     rate = top.number("rate_hz", gt=0, le=10000)
     mode = top.string("mode", "timer", choices=MODES)
     realtime = _realtime(top)
@@ -167,12 +184,14 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
     check_reset_sources(source, variables)
     reset_policy = parse_reset_policy(top, rate, base, [v.name for v in variables])
     e2e_status = parse_e2e_status(top, status, variables)
+    check_bus_names(source, buses, variables, statuses)
+    bus_status = parse_bus_status(top, status, buses)
     top.done()
     return GatewayConfig(
         source=source,
         dbc_files=dbc,
         dbc_strict=dbc_strict,
-        bus=bus,
+        bus=buses[0],
         rate_hz=rate,
         mode=mode,
         realtime=realtime,
@@ -185,6 +204,8 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
         reset_policy=reset_policy,
         e2e_status=e2e_status,
         health=statuses[1] if len(statuses) > 1 else None,
+        buses=buses,
+        bus_status=bus_status,
     )
 
 
@@ -207,25 +228,6 @@ def _dbc_files(top: Section, base: Path) -> tuple[Path, ...]:
             raise ConfigError(f"{where}: names the same file as dbc[{out.index(p)}] ({item!r})")
         out.append(p)
     return tuple(out)
-
-
-def _bus(top: Section) -> BusConfig:
-    s = top.section("bus", {})
-    interface = s.string("interface", "socketcan")
-    channel = s.raw("channel", "vcan0")
-    if isinstance(channel, bool) or not isinstance(channel, (str, int)) or channel == "":
-        raise s.fail("channel", "must be a channel name or number", channel)
-    fd = s.boolean("fd", False)
-    bitrate = None if s.raw("bitrate", None) is None else s.integer("bitrate", ge=1)
-    resume_s = s.number("resume_s", 0.5, gt=0, le=60)
-    options = s.section("options", {})
-    for key in _BUS_OWN_KEYS:
-        if options.has(key):
-            raise options.fail(key, f"set it as bus.{key}, not in bus.options", options.raw(key))
-    opts = {str(k): options.raw(str(k)) for k in options.data}
-    options.done()
-    s.done()
-    return BusConfig(interface, channel, fd, bitrate, MappingProxyType(opts), resume_s)
 
 
 def _realtime(top: Section) -> RealtimeConfig:

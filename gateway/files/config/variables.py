@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from gateway.files.config.buses import read_bus_names
 from gateway.files.config.e2e import E2EConfig, parse_e2e
 from gateway.files.config.outputs import OutputConfig, parse_output
 from gateway.files.config.reset import SignalRef, parse_reset_sources
@@ -54,6 +55,7 @@ class SensorConfig:
     valid_values: tuple[int, ...]
     key: str
     e2e: E2EConfig | None = None  # the variable's e2e, with this sensor's signals
+    buses: tuple[str, ...] | None = None  # accepted from these buses; None: every bus
 
     @property
     def form(self) -> str:
@@ -129,6 +131,7 @@ def _sensor(s: Section, default_timeout: float, rate: float, e2e: Section | None
             "needs a validity signal (validity is null: the lane is valid whenever its value "
             "is fresh)",
         )
+    buses = read_bus_names(s)
     raw_valid = s.raw("valid_values", [1])
     if (
         not isinstance(raw_valid, list)
@@ -138,7 +141,9 @@ def _sensor(s: Section, default_timeout: float, rate: float, e2e: Section | None
         raise s.fail("valid_values", "must be a list of whole numbers", raw_valid)
     s.done()
     check_timeout(s, "timeout_s", timeout, rate)
-    return SensorConfig(message, value, validity, timeout, tuple(raw_valid), s.path, protection)
+    return SensorConfig(
+        message, value, validity, timeout, tuple(raw_valid), s.path, protection, buses
+    )
 
 
 def _params(s: Section, source: str, base: Path, rate: float) -> tuple[Params, str]:
