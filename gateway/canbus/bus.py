@@ -248,6 +248,7 @@ class GatewayBus:
         self.resume_s = resume_s
         self.link_check = link_check
         self.stats = BusStats()
+        self._adopt: Callable[[can.BusABC], can.BusABC] | None = None
         self.bus: can.BusABC | None = bus if bus is not None else opener()
         self._fileno: int | None = self._fileno_of(self.bus)
         self._filters: list[CanFilter] | None = None
@@ -300,6 +301,24 @@ class GatewayBus:
         except (NotImplementedError, AttributeError, OSError, ValueError):
             return None
         return fd if isinstance(fd, int) and fd >= 0 else None
+
+    @property
+    def fileno(self) -> int | None:
+        """The open bus's file descriptor (None: closed, or an interface without one)."""
+        return self._fileno
+
+    def adopt(self, wrap: Callable[[can.BusABC], can.BusABC]) -> None:
+        """Wrap a bus without a file descriptor, now and at every reopen, in ``wrap``'s bus
+        that has one (:class:`gateway.canbus.busset.ThreadedFd`: one ``select`` over
+        several buses)."""
+        self._adopt = wrap
+        if self.bus is not None and self._fileno is None:
+            self.bus = wrap(self.bus)
+            self._fileno = self._fileno_of(self.bus)
+
+    def lose(self, exc: BaseException, during: str) -> None:
+        """The caller found the interface gone (a ``select`` over several buses)."""
+        self._lost(exc, during)
 
     @property
     def connected(self) -> bool:
@@ -381,6 +400,8 @@ class GatewayBus:
             self.stats.reconnect_failures += 1
             log.debug("%s: reopen failed: %s", self.name, _describe(exc))
             return False
+        if self._adopt is not None and self._fileno_of(bus) is None:
+            bus = self._adopt(bus)
         if self._filters is not None:  # those of the last reload, not the opener's own
             bus.set_filters(self._filters)
         self.bus, self._fileno = bus, self._fileno_of(bus)

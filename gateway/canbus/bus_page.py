@@ -50,21 +50,32 @@ class BusField:
 BUS_PAGE_BITS = 4
 BUS_PAGE_FIELDS: tuple[BusField, ...] = (
     BusField(
-        "up", "Up", 4, 1, "The bus carries frames (its interface is there, it is not silent).",
+        "up",
+        "Up",
+        4,
+        1,
+        "The bus carries frames (its interface is there, it is not silent).",
         ((0, "Lost"), (1, "Up")),
-    ),  # fmt: skip
+    ),
     BusField(
-        "bus_off_now", "BusOff", 5, 1, "Controller reported bus-off, not heard from since.",
+        "bus_off_now",
+        "BusOff",
+        5,
+        1,
+        "Controller reported bus-off, not heard from since.",
         ((0, "BusOn"), (1, "BusOff")),
-    ),  # fmt: skip
+    ),
     BusField("frames", "Frames", 8, 16, "Frames received on this bus (wraps).", wraps=True),
     BusField("errors", "Errors", 24, 8, "Error frames and receive errors on this bus."),
     BusField("disconnects", "Disconnects", 32, 8, "Outages of this bus's interface."),
     BusField("bus_off", "BusOffCount", 40, 8, "Bus-off reports of this bus's controller."),
     BusField(
-        "silent_ms", "SilentMs", 48, 16,
+        "silent_ms",
+        "SilentMs",
+        48,
+        16,
         "Milliseconds since this bus's newest frame (65535: that or more, or never heard).",
-    ),  # fmt: skip
+    ),
 )
 
 

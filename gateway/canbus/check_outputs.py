@@ -182,13 +182,13 @@ class OutputChecks(CheckerBase):
         cfg = self.config.e2e_status
         if cfg is None or (not cfg.explicit and find_message(self.db, cfg.message) is None):
             return  # none, or the default and the DBC has none: not sent
+        fields = E2E_PAGE_FIELDS
         pages = [
             (
                 page_of(v, lane),
                 f"{var.name} lane {lane + 1}",
-                [(page_signal(var.name, lane, pf), 3 if pf.name == "state" else 1)
-                 for pf in E2E_PAGE_FIELDS],
-            )  # fmt: skip
+                [(page_signal(var.name, lane, f), 3 if f.name == "state" else 1) for f in fields],
+            )
             for v, var in enumerate(self.config.variables)
             for lane, sensor in enumerate(var.sensors)
             if sensor.e2e is not None

@@ -31,8 +31,15 @@ def _loops(text: str) -> float:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("logs", nargs="+", metavar="LOG", help="log file(s), played in time order")
-    parser.add_argument("--interface", required=True, help="python-can interface, e.g. socketcan")
-    parser.add_argument("--channel", required=True, help="bus channel, e.g. vcan0")
+    parser.add_argument("--interface", help="python-can interface, e.g. socketcan")
+    parser.add_argument("--channel", help="bus channel, e.g. vcan0")
+    parser.add_argument(
+        "-c",
+        "--config",
+        metavar="CONFIG",
+        help="play onto this gateway config's buses: each log channel onto its bus "
+        "(bus[i].log_channel); --interface then replaces every bus's interface",
+    )
     parser.add_argument("--loop", type=_loops, default=1.0, metavar="N|inf", help="repeat N times")
     parser.add_argument(
         "--speed", type=positive, default=1.0, metavar="X", help="X times the recorded pace"
@@ -49,21 +56,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gateway.canbus.bus import GatewayBus
+    from gateway.canbus.busset import BusSet
     from gateway.cli.run import setup_logging
+    from gateway.errors import InputError
     from gateway.files.config import BusConfig
     from gateway.files.logs import read_logs
     from gateway.tools.play import Pacer, Player, timeline
 
+    buses = None
+    if args.config is not None:
+        from gateway.files.config import load_config
+        from gateway.files.config.buses import log_channel_map
+
+        if args.channel is not None:
+            raise InputError("--channel: the config names the channels (leave it out with -c)")
+        config = load_config(args.config).with_bus(args.interface)
+        buses = log_channel_map(config.buses)
+        targets = list(config.buses)
+    elif args.interface is None or args.channel is None:
+        raise InputError("--interface and --channel are required (or -c CONFIG)")
+    else:
+        targets = [BusConfig(args.interface, args.channel, fd=args.fd)]
     listener = setup_logging(getattr(args, "debug", False))
     try:
-        first = read_logs(args.logs, channel=args.log_channel)  # checks the files before the bus
-        bus = GatewayBus.open(BusConfig(args.interface, args.channel, fd=args.fd))
+        # the files are checked before the bus
+        first = read_logs(args.logs, channel=args.log_channel, buses=buses)
+        opened_buses: list[GatewayBus] = []
+        try:
+            for target in targets:
+                opened_buses.append(GatewayBus.open(target))
+        except BaseException:
+            for one in opened_buses:
+                one.shutdown()
+            raise
+        bus = BusSet(opened_buses, [t.name for t in targets])
         player = Player(bus, Pacer(args.speed, max_gap=args.max_gap))
         opened = [first]
 
         def open_frames():
-            logs = opened.pop() if opened else read_logs(args.logs, channel=args.log_channel)
-            return logs
+            if opened:
+                return opened.pop()
+            return read_logs(args.logs, channel=args.log_channel, buses=buses)
 
         signal.signal(signal.SIGTERM, lambda *_: player.request_stop())
         signal.signal(signal.SIGINT, lambda *_: player.request_stop())

@@ -42,11 +42,18 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from gateway.daemon.builder import load
+    from gateway.files.config.buses import log_channel_map
     from gateway.files.logs import read_logs
     from gateway.tools.replay import output_stem, replay
 
     gateway = load(args.config, mode=args.mode)
-    logs = read_logs(args.logs, channel=args.channel, start=args.start, stop=args.stop)
+    logs = read_logs(
+        args.logs,
+        channel=args.channel,
+        start=args.start,
+        stop=args.stop,
+        buses=log_channel_map(gateway.config.buses),  # redundant buses: channel -> bus
+    )
     trace = None
     plotting = False
     if args.plot:

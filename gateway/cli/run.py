@@ -125,7 +125,7 @@ def _run(args: argparse.Namespace) -> int:
         config.realtime.cpu_dma_latency_us,
     )
     try:
-        bus = gw.open_bus()
+        bus = gw.open_buses()
     except BaseException:
         if server is not None:
             server.close()

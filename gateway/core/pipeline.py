@@ -154,15 +154,23 @@ class Pipeline(SampleTable):
         :func:`gateway.canbus.codec.values_decoder`) or ``cantools``."""
         return {r.message.name: "fast" if r.fast else "cantools" for r in self._routes.values()}
 
-    def can_filters(self) -> list[CanFilter]:
+    def can_filters(self, bus: str | None = None) -> list[CanFilter]:
         """python-can filters for every input and Reset id: on socketcan the kernel drops every
         other frame, instead of Python paying a receive and a lookup for each.
 
         On socketcan error frames still arrive (they follow the error mask, not these
-        filters); interfaces that filter in Python (``virtual``) drop them too.
+        filters); interfaces that filter in Python (``virtual``) drop them too. ``bus``:
+        the ids accepted from that bus of redundant ones (its sensors' ``buses``).
         """
         out: list[CanFilter] = []
-        for route in self._routes.values():
+        red = self.redundancy
+        accept: dict[int, int] = {}
+        bit = 0
+        if bus is not None and red is not None:
+            accept, bit = red.plan.accept, 1 << red.index[bus]
+        for key, route in self._routes.items():
+            if accept.get(key, bit) & bit != bit:
+                continue
             m = route.message
             ext = m.is_extended_frame
             out.append(

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 from cantools.database.can import Database
 
 from gateway.canbus.bus import GatewayBus
+from gateway.canbus.busset import BusSet
 from gateway.canbus.check import load_checked
 from gateway.canbus.clock import MONOTONIC, Clock
 from gateway.core.pipeline import Pipeline
@@ -56,8 +57,25 @@ class Gateway:
         return Stepper(self.pipeline, self.settings, origin)
 
     def open_bus(self, clock: Clock = MONOTONIC) -> GatewayBus:
-        """The config's bus, filtered to the pipeline's input ids (BusError if missing)."""
-        return GatewayBus.open(self.config.bus, self.pipeline.can_filters(), clock=clock)
+        """The config's (first) bus, filtered to the pipeline's input ids (BusError if
+        missing); :meth:`open_buses` opens every bus of a config with redundant ones."""
+        bus = self.config.bus
+        return GatewayBus.open(bus, self.pipeline.can_filters(bus.name), clock=clock)
+
+    def open_buses(self, clock: Clock = MONOTONIC) -> BusSet:
+        """Every bus of the config as one :class:`BusSet` (one bus: that bus alone), each
+        filtered to the ids accepted from it; BusError if one is missing (none left open)."""
+        if len(self.config.buses) == 1:
+            return BusSet([self.open_bus(clock)])
+        opened: list[GatewayBus] = []
+        try:
+            for b in self.config.buses:
+                opened.append(GatewayBus.open(b, self.pipeline.can_filters(b.name), clock=clock))
+        except BaseException:
+            for one in opened:
+                one.shutdown()
+            raise
+        return BusSet(opened, self.config.bus_names)
 
     def open_record(self, clock: Clock = MONOTONIC) -> RecordWriter | None:
         """The maintenance record's writer (rows stamped with the config's instance name,
@@ -147,7 +165,7 @@ def reloader(
 
     def reload() -> Gateway:
         new = load(path, interface=interface, channel=channel, mode=mode, warned=warned)
-        if new.config.bus != running.bus:
+        if new.config.buses != running.buses:
             log.warning("reload: bus settings changed; they take effect at the next restart")
         return new
 

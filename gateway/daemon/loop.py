@@ -55,6 +55,7 @@ from typing import Any
 import can
 
 from gateway.canbus.bus import GatewayBus
+from gateway.canbus.busset import BusSet
 from gateway.canbus.clock import MONOTONIC, Clock
 from gateway.core.pipeline import Pipeline, StepResult
 from gateway.core.reset import ResetInbox
@@ -138,7 +139,7 @@ class Loop:
     """The gateway's real-time loop; :meth:`run` in the main thread or any other."""
 
     @classmethod
-    def of(cls, gateway: Gateway, bus: GatewayBus, **kwargs: Any) -> Loop:
+    def of(cls, gateway: Gateway, bus: GatewayBus | BusSet, **kwargs: Any) -> Loop:
         """The loop that runs ``gateway`` (as :mod:`gateway.daemon.builder` built it) on
         ``bus``; keywords: the constructor's. The builder builds, the loop runs: the
         arrow goes from here to the builder, never back."""
@@ -147,7 +148,7 @@ class Loop:
     def __init__(
         self,
         pipeline: Pipeline,
-        bus: GatewayBus,
+        bus: GatewayBus | BusSet,
         settings: LoopSettings,
         *,
         record: RecordWriter | None = None,
@@ -158,8 +159,12 @@ class Loop:
         resets: ResetInbox | None = None,
     ) -> None:
         """``resets``: the local Reset requests (``quadvote reset``) the socket's thread
-        (:mod:`gateway.daemon.reset_socket`) hands over; the stepping core decides them."""
-        self.bus = bus
+        (:mod:`gateway.daemon.reset_socket`) hands over; the stepping core decides them.
+
+        ``bus``: one bus, or the :class:`BusSet` of a config's redundant buses (one wait
+        on all, each frame sent where the config says, each bus lost and back on its own).
+        """
+        self.bus = bus if isinstance(bus, BusSet) else BusSet([bus])
         self.record = record
         self.notifier = notifier or SdNotify(env={})
         self.reloader = reloader
@@ -179,10 +184,11 @@ class Loop:
         self._was_connected = True
         self._latency_mark = -math.inf  # the input frame the last latency sample ran from
         self._gc_enabled = True  # whether to turn the collector back on after a reload
-        self._backlog_mark = 0  # bus.stats.backlog_slots seen so far
-        self._overload_since: float | None = None  # an overload under way: since when
-        self._overload_last = 0.0  # its last cycle with a backlog
-        self._overload_marks = (0, 0)  # backlog_slots, shed at its start
+        n = len(self.bus.buses)
+        self._backlog_mark = [0] * n  # each bus's stats.backlog_slots seen so far
+        self._overload_since: list[float | None] = [None] * n  # an overload under way: since
+        self._overload_last = [0.0] * n  # its last cycle with a backlog
+        self._overload_marks = [(0, 0)] * n  # backlog_slots, shed at its start
         self._frozen = False  # this loop called gc.freeze()
         self._rate_check_at = math.inf  # when the rate check looks at the first second
         self._rate_base = (0, 0, 0)  # (deadlines, skipped, steps) when the check began
@@ -269,11 +275,12 @@ class Loop:
                     self._emit(step, newest[0], deadline + self.settings.period_s)
                 # -- housekeeping: after the step, before the next slot ---------------
                 self._housekeeping(now)
-                if bus.stats.backlog_slots != self._backlog_mark:
-                    self._backlog_mark = bus.stats.backlog_slots
-                    self._shed(now, sink)
-                elif self._overload_since is not None and now - self._overload_last > 1.0:
-                    self._overload_over(now)
+                for i, one in enumerate(bus.buses):  # a babbling bus is shed alone
+                    if one.stats.backlog_slots != self._backlog_mark[i]:
+                        self._backlog_mark[i] = one.stats.backlog_slots
+                        self._shed(i, now, sink)
+                    elif self._overload_since[i] is not None and now - self._overload_last[i] > 1:
+                        self._overload_over(i, now)
                 if now >= next_status:
                     next_status = now + self.settings.status_interval_s
                     self.notifier.status(self.status_text())
@@ -301,12 +308,16 @@ class Loop:
             if self._frozen:
                 gc.unfreeze()
                 self._frozen = False
-            if self._overload_since is not None:  # stopped in an overload: say how it went
-                self._overload_over(now_of())
+            for i, since in enumerate(self._overload_since):
+                if since is not None:  # stopped in an overload: say how it went
+                    self._overload_over(i, now_of())
+            if bus.multi:
+                for i in range(len(bus.buses)):
+                    self._record_log("bus_health", self.bus_health_text(i, now_of()), now_of())
             self._record_log("stop", self.summary_text(), now_of())
         return stats
 
-    def _shed(self, now: float, sink: Callable[[can.Message, float], None]) -> None:
+    def _shed(self, i: int, now: float, sink: Callable[[can.Message, float], None]) -> None:
         """The slot stepped with frames still queued: drop those that are stale.
 
         A frame that waited longer than a period is older than a newer sample of
@@ -317,15 +328,15 @@ class Loop:
         starts an overload: one warning and one ``overload`` entry, then one
         ``overload_end`` with its counts once a second has passed without any.
         """
-        bus = self.bus
+        bus = self.bus.buses[i]
         period = self.settings.period_s
-        shed = bus.shed(now + period / 4, self.clock.real_seconds(period), sink)
+        shed = self.bus.shed(i, now + period / 4, self.clock.real_seconds(period), sink)
         if not shed:
             return
-        self._overload_last = now
-        if self._overload_since is None:
-            self._overload_since = now
-            self._overload_marks = (bus.stats.backlog_slots - 1, bus.stats.shed - shed)
+        self._overload_last[i] = now
+        if self._overload_since[i] is None:
+            self._overload_since[i] = now
+            self._overload_marks[i] = (bus.stats.backlog_slots - 1, bus.stats.shed - shed)
             text = (
                 f"{bus.name}: more input than a cycle can decode; voting on time on the "
                 "newest frames, shedding the stale ones"
@@ -333,31 +344,36 @@ class Loop:
             log.warning("%s", text)
             self._record_log("overload", text, now)
 
-    def _overload_over(self, now: float) -> None:
-        assert self._overload_since is not None
-        b = self.bus.stats
-        cycles, shed = b.backlog_slots - self._overload_marks[0], b.shed - self._overload_marks[1]
-        lasted = self.clock.real_seconds(now - self._overload_since)
+    def _overload_over(self, i: int, now: float) -> None:
+        since = self._overload_since[i]
+        assert since is not None
+        bus = self.bus.buses[i]
+        b, marks = bus.stats, self._overload_marks[i]
+        cycles, shed = b.backlog_slots - marks[0], b.shed - marks[1]
+        lasted = self.clock.real_seconds(now - since)
         text = (
-            f"{self.bus.name}: overload over after {lasted:.1f} s: "
+            f"{bus.name}: overload over after {lasted:.1f} s: "
             f"{cycles} cycles with a backlog, {shed} frames shed"
         )
         log.info("%s", text)
         self._record_log("overload_end", text, now)
-        self._overload_since = None
+        self._overload_since[i] = None
 
     def _emit(self, step: Step, newest_in: float, budget_end: float) -> None:
         """A step's sends and events: outputs first, then the status frame, the record."""
         bus, stats = self.bus, self.stats
+        red = self.pipeline.redundancy
+        plan = red.plan if red is not None and bus.multi else None
         for msg in step.result.frames:
-            if bus.send(msg, budget_end):
+            if bus.send(msg, budget_end, None if plan is None else plan.targets(msg)):
                 stats.frames_out += 1
         if newest_in > self._latency_mark:  # newest input frame -> last output frame sent
             stats.latency_s.append(self.clock.now() - newest_in)
             self._latency_mark = newest_in
         if step.status_due:
-            for frame in self.stepper.status_frames(self.counters()):
-                if bus.send(frame, budget_end):
+            pages = bus.page_counts() if bus.multi else None
+            for frame in self.stepper.status_frames(self.counters(), pages):
+                if bus.send(frame, budget_end, None if plan is None else plan.targets(frame)):
                     stats.status_frames += 1
         events = step.result.events
         if events:
@@ -375,21 +391,58 @@ class Loop:
 
     def _housekeeping(self, now: float) -> None:
         self.notifier.watchdog(now)
-        if not self.bus.connected:
-            if self._was_connected:
-                self._was_connected = False
-                self._record_log("bus_lost", f"{self.bus.name}: interface lost, reconnecting", now)
-            if self.bus.maybe_reconnect(now):
-                self.bus.set_filters(self.pipeline.can_filters())
-        if self.bus.connected and not self._was_connected:
-            self._was_connected = True
-            self._record_log("bus_restored", f"{self.bus.name}: reconnected", now)
+        self._watch_buses(now)
         if self._reload_requested and self._reload_thread is None:
             self._reload_requested = False
             self._start_reload()
         if self._reload_thread is not None and not self._reload_thread.is_alive():
             self._reload_thread = None
             self._finish_reload(now)
+
+    def _watch_buses(self, now: float) -> None:
+        """Each bus lost or back: reconnects per bus; one ``bus_lost`` / ``bus_restored``
+        entry each, with the bus's name (and its counts, with several buses)."""
+        bus, red = self.bus, self.pipeline.redundancy
+        if not bus.multi:
+            one = bus.primary
+            if one.connected and self._was_connected:
+                return
+            changes = bus.watch(now, lambda i: self.pipeline.can_filters())
+            for kind, _, _ in changes:
+                self._was_connected = kind == "bus_restored"
+                text = "interface lost, reconnecting" if kind == "bus_lost" else "reconnected"
+                self._record_log(kind, f"{one.name}: {text}", now)
+            return
+        heard = [c.last_t for c in red.counts] if red is not None else None
+        names = bus.names
+        changes = bus.watch(
+            now, lambda i: self.pipeline.can_filters(names[i]), heard, self.pipeline.silent_s
+        )
+        for kind, i, text in changes:
+            others = [n for j, n in enumerate(names) if j != i and not bus.lost[j]]
+            if kind == "bus_lost":
+                text += f"; voting on {', '.join(others) or 'no bus'}"
+                log.warning("%s", text)
+            else:
+                log.warning("%s", text)
+            self._record_log(kind, text, now)
+            self._record_log("bus_health", self.bus_health_text(i, now), now)
+
+    def bus_health_text(self, i: int, now: float) -> str:
+        """One bus's counts, for the record: frames, errors, outages, bus-off, silence."""
+        bus = self.bus
+        red = self.pipeline.redundancy
+        b = bus.buses[i].stats
+        text = f"{bus.names[i]}: {b.disconnects} disconnects, {b.recv_errors} receive errors"
+        if red is not None:
+            c = red.counts[i]
+            silent = now - c.last_t
+            text += (
+                f", {c.frames} frames ({c.duplicates} duplicates, {c.refused} refused), "
+                f"{c.error_frames} error frames, {c.bus_off} bus-off, "
+                + (f"silent {silent:.3f} s" if math.isfinite(silent) else "never heard")
+            )
+        return text
 
     # -- the rate check -------------------------------------------------------------------
     def _start_rate_check(self, now: float) -> None:
@@ -464,7 +517,8 @@ class Loop:
         old_rate = self.settings.rate_hz
         swapped = self.stepper.swap(new.pipeline, new.settings)
         self._freeze_gc(collect=False)  # the new pipeline joins the permanent generation
-        self.bus.set_filters(self.pipeline.can_filters())
+        for i, one in enumerate(self.bus.buses):
+            one.set_filters(self.pipeline.can_filters(self.bus.names[i]))
         self.stats.reloads += 1
         if self.settings.rate_hz != old_rate:
             self._start_rate_check(now)
@@ -502,8 +556,11 @@ class Loop:
             f"{s.steps} cycles, {s.overruns} overruns, {s.missed_deadlines} skipped deadlines, "
             f"{s.late_cycles} late, max lateness {s.max_lateness_s * 1e3:.2f} ms"
         )
-        if not self.bus.connected:
+        if not self.bus.multi and not self.bus.connected:
             text += ", bus down"
+        elif self.bus.multi and any(self.bus.lost):
+            down = [n for n, lost in zip(self.bus.names, self.bus.lost, strict=True) if lost]
+            text += f", bus {', '.join(down)} down"
         if self.record is not None and (self.record.stats.dropped or self.record.stats.errors):
             w = self.record.stats
             text += f", record: {w.dropped} entries dropped, {w.errors} lost to errors"

@@ -31,6 +31,7 @@ from typing import Any
 import can
 
 from gateway.canbus.bus import GatewayBus
+from gateway.canbus.busset import BusSet
 
 #: a frame later than this after its deadline counts as late (s)
 LATE_S = 0.001
@@ -142,16 +143,22 @@ def timeline(
 
 
 class Player:
-    """Sends a timeline onto a :class:`GatewayBus` at its pace; survives the bus going away."""
+    """Sends a timeline onto a :class:`GatewayBus` at its pace; survives the bus going away.
+
+    Given a :class:`BusSet` of redundant buses, each frame goes onto the bus its
+    ``channel`` names (a log read with the config's channel map, or the simulator's
+    frames); a frame of no bus of the set is dropped and counted.
+    """
 
     def __init__(
         self,
-        bus: GatewayBus,
+        bus: GatewayBus | BusSet,
         pacer: Pacer,
         *,
         on_sent: Callable[[can.Message, float], None] | None = None,
     ) -> None:
-        self.bus = bus
+        self.buses = bus if isinstance(bus, BusSet) and bus.multi else None
+        self.bus = bus.primary if isinstance(bus, BusSet) else bus
         self.pacer = pacer
         self.on_sent = on_sent
         self.stats = PlayStats()
@@ -163,6 +170,8 @@ class Player:
     def play(self, frames: Iterable[tuple[can.Message, float, int]]) -> PlayStats:
         st = self.stats
         bus = self.bus
+        buses = self.buses
+        index = {} if buses is None else {n: i for i, n in enumerate(buses.names)}
         loop = 0
         for msg, t, k in frames:
             if self._stop:
@@ -179,6 +188,12 @@ class Player:
                 st.late += 1
                 st.max_late_s = max(st.max_late_s, late)
             now = self.pacer.clock()
+            if buses is not None:
+                i = index.get(msg.channel)  # type: ignore[arg-type]
+                if i is None:
+                    st.dropped += 1
+                    continue
+                bus = buses.buses[i]
             if not bus.connected and not bus.maybe_reconnect(now):
                 st.dropped += 1
                 continue

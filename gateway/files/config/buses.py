@@ -147,6 +147,14 @@ def _log_channels(s: Section, index: int, channel: str | int) -> tuple[str, ...]
     return out
 
 
+def log_channel_map(buses: Sequence[BusConfig]) -> dict[str, str] | None:
+    """Log channel -> bus name for redundant buses (a log's frames to their buses); None
+    for one bus (every frame of the log is its)."""
+    if len(buses) < 2:
+        return None
+    return {c: b.name for b in buses for c in b.log_channels}
+
+
 def read_bus_names(s: Section, key: str = "buses") -> tuple[str, ...] | None:
     """A sensor's, output's or status message's ``buses``: a bus name or a list of them;
     left out (or null): every bus. Whether the names exist is :func:`check_bus_names`'s."""

@@ -1,9 +1,10 @@
 """The config's top level and the :class:`GatewayConfig` that holds every section.
 
-Reads ``dbc``, ``bus`` (through :mod:`gateway.files.config.buses`), ``rate_hz``, ``mode``, ``realtime``, ``record`` and the
-status cadence itself, hands each other section to its own module, and runs the
-checks across sections (a Reset source against the sensor messages, the E2E status
-frame against the protected variables) once they are all read.
+Reads ``dbc``, ``rate_hz``, ``mode``, ``realtime``, ``record`` and the status cadence
+itself (``bus`` through :mod:`gateway.files.config.buses`), hands each other section
+to its own module, and runs the checks across sections (a Reset source against the
+sensor messages, the E2E status frame against the protected variables, the buses
+named) once they are all read.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from gateway.files.yamlfile import read_yaml
 
 #: frames are voted on a timer, or as soon as every fresh sample of the cycle is in
 MODES = ("timer", "frame")
+
 
 @dataclass(frozen=True)
 class RealtimeConfig:

@@ -52,7 +52,7 @@ import logging
 import math
 import zlib
 from collections import Counter
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -292,8 +292,13 @@ class LogSource:
         channel: str | None = None,
         start: float | None = None,
         stop: float | None = None,
+        buses: Mapping[str, str] | None = None,
     ) -> None:
+        """``buses``: log channel (as the file numbers it) -> bus name, for a config with
+        redundant buses: each frame's ``channel`` becomes its bus's name, and frames of
+        other channels are left out (counted as ``other_channel``)."""
         self.path = Path(path)
+        self.buses = buses
         self.format = log_format(self.path)
         if not self.path.is_file():
             raise InputError(f"{self.path}: no such log file")
@@ -339,6 +344,12 @@ class LogSource:
                     if want is not None and channel_name(msg.channel, fmt) != want:
                         other += 1
                         continue
+                    if self.buses is not None:
+                        bus = self.buses.get(channel_name(msg.channel, fmt) or "")
+                        if bus is None:
+                            other += 1
+                            continue
+                        msg.channel = bus
                     t = msg.timestamp
                     if t < prev:
                         t = self._backwards(t, prev, seen)
@@ -491,8 +502,10 @@ def read_logs(
     channel: str | None = None,
     start: float | None = None,
     stop: float | None = None,
+    buses: Mapping[str, str] | None = None,
 ) -> LogSet:
-    """Open ``paths`` as one stream; ``start``/``stop`` in seconds from the first frame.
+    """Open ``paths`` as one stream; ``start``/``stop`` in seconds from the first frame;
+    ``buses`` maps log channels to the names of a config's redundant buses (LogSource).
 
     Each file is opened once up front to find its first frame time (the zero of the
     range is the earliest of them), then streamed.
@@ -501,7 +514,7 @@ def read_logs(
         raise InputError("no log files given")
     if start is not None and stop is not None and stop <= start:
         raise InputError(f"--stop {stop:g} must be after --start {start:g}")
-    sources = [LogSource(p, channel=channel) for p in paths]
+    sources = [LogSource(p, channel=channel, buses=buses) for p in paths]
     firsts = [s.first_time() for s in sources]
     origin = min(firsts)
     if not math.isfinite(origin):

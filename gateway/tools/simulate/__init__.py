@@ -35,8 +35,11 @@ def write_simulation(sim: Simulation, out: str | Path, fmt: str, truth: bool = T
     import heapq
 
     from gateway.files.logs.write import LogWriter, atomic_output
+    from gateway.tools.simulate.buses import log_channel
 
     csv_path, json_path = truth_paths(out)
+    # redundant buses: each bus's frames on its log channel (BLF/ASC number, candump name)
+    channels = {b.name: log_channel(b, fmt) for b in sim.config.buses} if sim.fanout else {}
     with contextlib.ExitStack() as stack:
         log = stack.enter_context(LogWriter(out, fmt, start=sim.spec.start_s))
         table = stack.enter_context(atomic_output(csv_path)) if truth else None
@@ -51,11 +54,15 @@ def write_simulation(sim: Simulation, out: str | Path, fmt: str, truth: bool = T
                 seq += 1
             while heap and heap[0][0] <= now:
                 t, _, frame = heapq.heappop(heap)
+                if channels:
+                    frame.channel = channels[frame.channel]
                 log.write(frame, t)
             if table is not None:
                 table.write("".join(truth_line(r) for r in rows))
         while heap:
             t, _, frame = heapq.heappop(heap)
+            if channels:
+                frame.channel = channels[frame.channel]
             log.write(frame, t)
         if truth:
             doc = {

@@ -38,6 +38,7 @@ import can
 import numpy as np
 
 from gateway.errors import ConfigError, InputError
+from gateway.tools.simulate.buses import BusFanout
 from gateway.tools.simulate.spec import (
     E2E_FAULTS,
     FRAME_FAULTS,
@@ -148,6 +149,15 @@ class Simulation:
         self.n_cycles = round(spec.duration_s * rate)
         self.variables: tuple[VariableSpec, ...] = spec.variables
         self._var_index = [names.index(v.name) for v in spec.variables]
+        #: redundant buses: each frame on every bus it goes on, the buses' faults
+        self.fanout: BusFanout | None = None
+        if len(config.buses) > 1:
+            self.fanout = BusFanout(spec.buses, config, db, spec.source)
+        elif spec.buses:
+            raise ConfigError(
+                f"{spec.source}: buses: needs a config with two or more buses "
+                f"({config.source} has one)"
+            )
         for var in spec.variables:
             for sig in [var.truth] + [s.value for s in var.sensors if s.value is not None]:
                 if sig.kind == "csv":
@@ -317,6 +327,8 @@ class Simulation:
                             tuple("+".join(active[i][j]) for i in range(4)),
                         )
                     )
+                if self.fanout is not None:
+                    frames = self.fanout.copies(frames, t_send, self.period, spec.start_s)
                 yield kk, tk, frames, rows
 
     def frames(self) -> Iterator[tuple[can.Message, float]]:

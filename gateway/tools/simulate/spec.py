@@ -36,6 +36,7 @@ from typing import Any
 from gateway.errors import ConfigError
 from gateway.files.schema import Section
 from gateway.files.yamlfile import read_yaml
+from gateway.tools.simulate.buses import BusFaults, parse_bus_faults
 
 #: log time of cycle 0 by default: 2023-11-14 22:13:20 UTC (a BLF keeps absolute times only
 #: for dates after 1990, and a dated log merges with other recordings)
@@ -122,6 +123,8 @@ class ScenarioSpec:
     seed: int
     variables: tuple[VariableSpec, ...]
     description: str
+    #: what happens to each redundant bus (gateway.tools.simulate.buses)
+    buses: tuple[BusFaults, ...] = ()
 
 
 def load_scenario(path: str | Path) -> ScenarioSpec:
@@ -150,9 +153,10 @@ def parse_scenario(data: Any, source: str, base: Path) -> ScenarioSpec:
             raise raw_vars.fail(str(name), "must be a variable name", name)
         variables.append(_variable(raw_vars.section(name), name, duration))
     raw_vars.done()
+    buses = parse_bus_faults(top, duration)
     top.done()
     return ScenarioSpec(
-        source, base, duration, rate, start, phase, seed, tuple(variables), description
+        source, base, duration, rate, start, phase, seed, tuple(variables), description, buses
     )
 
 

@@ -28,6 +28,7 @@ import numpy as np
 from gateway.core.pipeline import Pipeline, StepResult
 from gateway.core.stepper import Stepper
 from gateway.errors import InputError
+from gateway.files.config.buses import log_channel_map
 from gateway.files.logs import read_logs
 
 #: rows added to the capture arrays at a time
@@ -71,7 +72,8 @@ def capture(
     names = [v.name for v in config.variables]
     v = names.index(variable)
     pipeline = Pipeline(config, gateway.db)
-    logs = read_logs([log], channel=channel, start=start, stop=stop)
+    buses = log_channel_map(config.buses)  # redundant buses: each log channel to its bus
+    logs = read_logs([log], channel=channel, start=start, stop=stop, buses=buses)
     period = settings.period_s
 
     cap = _Rows()
