@@ -110,7 +110,7 @@ def test_a_channel_override_cannot_name_two_buses() -> None:
 
 def test_both_buses_carry_every_sensor_and_each_frame_counts_once() -> None:
     config = dual_config()
-    gw, stepper, steps = _run(config, dual_scenario(config, 2.0))
+    gw, _stepper, steps = _run(config, dual_scenario(config, 2.0))
     red = gw.pipeline.redundancy
     a, b = red.counts
     assert a.frames == b.frames == 4 * 200  # every sensor frame on both buses

@@ -13,9 +13,12 @@ deadline. Nothing else is faked: the frames cross python-can's virtual bus both 
 
 from __future__ import annotations
 
+import dataclasses
+import time
 import uuid
 
 import can
+import yaml
 from kit import DATA, ROOT
 
 from gateway.canbus.bus import GatewayBus
@@ -107,3 +110,100 @@ def test_live_equals_replay(tmp_path):
     vote = gw.db.get_message_by_name("AOA_Vote")
     last = vote.decode(bytes(live_out[-1].data), decode_choices=False)
     assert last["AOA_Quality"] == 0 and abs(last["AOA_Voted"] - 6.45) < 0.01
+
+
+class DualPlayingClock(PlayingClock):
+    """:class:`PlayingClock` on two buses: each frame onto the bus its channel names, and
+    the time stands still until the gateway's reader thread of that bus has it (the loop's
+    one ``select`` then sees it, as the deadline has not passed)."""
+
+    def __init__(self, start, frames, senders, readers):
+        super().__init__(start, frames, None)
+        self.senders, self.readers = senders, readers
+        self.sent = dict.fromkeys(senders, 0)
+
+    def real_seconds(self, span: float) -> float:
+        end = self.t + span
+        if self.next < len(self.frames) and self.frames[self.next][1] < end:
+            t = self.frames[self.next][1]
+            self.t = t
+            while self.next < len(self.frames) and self.frames[self.next][1] == t:
+                msg = self.frames[self.next][0]
+                self.senders[msg.channel].send(msg)
+                self.sent[msg.channel] += 1
+                self.played.append((msg, t))
+                self.next += 1
+            for name, n in self.sent.items():
+                reader = self.readers[name]()
+                while reader is not None and reader.received < n:
+                    time.sleep(1e-4)
+        else:
+            self.t = max(self.t, end)
+        return 0.0
+
+
+def test_live_equals_replay_on_two_buses(tmp_path):
+    """The paper scenario on buses A and B (every frame on both, B's copy 0.2 ms later, A
+    cut for a second mid-run): live in frame mode, the captured two-channel candump log
+    replayed through the config's channel map gives the same voted frames."""
+    from kit.dual import dual_dict
+
+    from gateway.canbus.busset import BusSet
+    from gateway.files.schema import Section
+    from gateway.tools.simulate.buses import parse_bus_faults
+
+    names = {"A": f"qva{uuid.uuid4().hex[:6]}", "B": f"qvb{uuid.uuid4().hex[:6]}"}
+    data = dual_dict(channels=(names["A"], names["B"]))
+    config_path = tmp_path / "dual.yaml"
+    config_path.write_text(yaml.safe_dump(data))
+    gw = load(config_path, mode="frame")
+    spec = load_scenario(SCENARIO)
+    faults = {"A": {"cut": {"from_s": 10.0, "until_s": 11.0}}, "B": {"delay_s": 0.0002}}
+    buses_spec = parse_bus_faults(Section({"buses": faults}, "", "test"), spec.duration_s)
+    spec = dataclasses.replace(spec, buses=buses_spec)
+    sim = Simulation(spec, gw.config, gw.db)
+    frames = [(m, t + 10e-6 * (k % 8)) for k, (m, t) in enumerate(sim.frames())]
+    senders = {n: can.Bus(interface="virtual", channel=c, receive_own_messages=False)
+               for n, c in names.items()}  # fmt: skip
+    monitor = can.Bus(interface="virtual", channel=names["B"], receive_own_messages=False)
+    buses: list[GatewayBus] = []
+    readers = {n: (lambda i=i: buses[i].bus) for i, n in enumerate(names)}
+    clock = DualPlayingClock(frames[0][1] - gw.settings.period_s / 2, frames, senders, readers)
+    for n, b in zip(names, gw.config.buses, strict=True):
+        buses.append(GatewayBus.open(b, gw.pipeline.can_filters(n), clock=clock))
+    bus_set = BusSet(buses, list(names))
+    out_ids = {gw.db.get_message_by_name(v.output.message).frame_id for v in gw.config.variables}
+    live_out: list[can.Message] = []
+
+    def after_slot(loop) -> None:
+        while (m := monitor.recv(0)) is not None:
+            if m.arbitration_id in out_ids:
+                live_out.append(m)
+        if clock.next >= len(frames):
+            loop.request_stop()
+
+    loop = Loop.of(gw, bus_set, clock=clock, after_slot=after_slot)
+    try:
+        stats = loop.run()
+    finally:
+        bus_set.shutdown()
+        for s in senders.values():
+            s.shutdown()
+        monitor.shutdown()
+    assert len(clock.played) == len(frames) == 8 * sim.n_cycles - 4 * 100  # A cut 1 s
+    assert stats.frame_steps == sim.n_cycles
+    red = gw.pipeline.redundancy
+    assert red.counts[1].duplicates > 0 and red.counts[0].frames == 4 * (sim.n_cycles - 100)
+
+    captured = tmp_path / "captured.log"
+    with LogWriter(captured, "log") as w:
+        for msg, t in clock.played:
+            msg.channel = names[msg.channel]  # candump: each bus on its interface name
+            w.write(msg, t)
+    outdir = tmp_path / "replay"
+    args = ["replay", str(captured), "-c", str(config_path), "-o", str(outdir), "--mode", "frame"]
+    assert main(args) == 0
+    replay_out = [m for m, _ in read_logs([outdir / "captured.log"]) if m.arbitration_id in out_ids]
+    assert len(live_out) == len(replay_out) == stats.steps
+    for k, (a, b) in enumerate(zip(live_out, replay_out, strict=True)):
+        assert (a.arbitration_id, bytes(a.data)) == (b.arbitration_id, bytes(b.data)), k

@@ -61,6 +61,7 @@ class ThreadedFd(can.BusABC):
         self._queue: deque[can.Message] = deque(maxlen=THREAD_QUEUE)
         self._efd = os.eventfd(0, os.EFD_NONBLOCK | os.EFD_CLOEXEC)
         self._error: BaseException | None = None
+        self.received = 0  # frames the thread has taken off the inner bus
         self._stop = False
         self._lock = threading.Lock()
         self._done = self._closed = False
@@ -81,6 +82,7 @@ class ThreadedFd(can.BusABC):
                     return
                 if msg is not None:
                     queue.append(msg)
+                    self.received += 1
                     os.eventfd_write(efd, 1)
         finally:
             with self._lock:
