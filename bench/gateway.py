@@ -23,6 +23,13 @@ stepped with a backlog, frames shed. The capacity is the highest rate decoded
 whole with no missed cycle; above it the loop must still miss no cycle
 (it sheds the excess).
 
+With ``--buses``, (d): the loop's CPU per cycle on one virtual bus and on two
+redundant ones (config ``bus:`` a list, every sensor on both: twice the frames, one
+``select`` over both buses' descriptors, a reader thread per virtual bus), 1 variable
+at 100 Hz in timer mode, each case run twice alternately; the loop thread's CPU
+(``thread_time``) and the whole process's (the reader threads and the sensors'
+player included) per cycle, medians, and the two-bus/one-bus ratios.
+
 With ``--floor``, (a) also runs in frame mode with the voter's output cached
 (:class:`CachedBank`): the latency of everything but the voter step.
 
@@ -378,6 +385,70 @@ def inproc(nvars: int, mode: str, duration: float, floor: bool = False) -> Resul
     return Result("floor" if floor else "virtual", mode, nvars, stats)
 
 
+# ------------------------------------------------------------------ (d) one bus or two
+
+
+def buses_case(n_buses: int, duration: float) -> dict[str, float]:
+    """The loop on ``n_buses`` virtual buses, the sensors on every bus (see (d))."""
+    import statistics
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from kit.dual import DualSensors, make_dual_rig
+    from kit.live import Sensors, make_rig
+
+    if n_buses == 2:
+        rig: Any = make_dual_rig("timer")
+        loop, bus = rig.loop, rig.buses
+        sensors: Any = DualSensors(rig)
+    else:
+        rig = make_rig("timer")
+        loop, bus = rig.loop, rig.bus
+        sensors = Sensors(rig)
+    sensors.start()
+    cpu0 = time.process_time()
+    try:
+        stats = loop.run(duration)
+    finally:
+        cpu1 = time.process_time()
+        sensors.stop()
+        bus.shutdown()
+    steps = max(stats.steps, 1)
+    late = sorted(stats.lateness_s)
+    return {
+        "cpu_loop_p50_us": statistics.median(stats.cpu_s) * 1e6,
+        "cpu_process_per_cycle_us": (cpu1 - cpu0) / steps * 1e6,
+        "lateness_p99_ms": late[int(0.99 * (len(late) - 1))] * 1e3 if late else math.nan,
+        "frames_in": float(stats.frames_in),
+        "steps": float(stats.steps),
+        "missed": float(stats.missed_deadlines),
+    }
+
+
+def run_buses(duration: float) -> int:
+    import statistics
+
+    runs: dict[int, list[dict[str, float]]] = {1: [], 2: []}
+    for k in range(2):
+        for n in (1, 2):
+            print(f"(d) {n} bus(es), run {k + 1} of 2, {duration:g} s ...", file=sys.stderr)
+            runs[n].append(buses_case(n, duration))
+    med = {
+        n: {key: statistics.median(r[key] for r in rs) for key in rs[0]} for n, rs in runs.items()
+    }
+    print(f"\n(d) 1 variable, 100 Hz, timer mode, {duration:g} s per run, medians of 2 runs")
+    print("buses  frames/cycle  loop CPU p50/cycle  process CPU/cycle  lateness p99  missed")
+    for n, m in med.items():
+        print(
+            f"{n:>5}  {m['frames_in'] / max(m['steps'], 1):>12.1f}  "
+            f"{m['cpu_loop_p50_us']:>15.1f} us  {m['cpu_process_per_cycle_us']:>14.1f} us  "
+            f"{m['lateness_p99_ms']:>9.3f} ms  {m['missed']:>6.0f}"
+        )
+    loop_x = med[2]["cpu_loop_p50_us"] / med[1]["cpu_loop_p50_us"]
+    proc_x = med[2]["cpu_process_per_cycle_us"] / med[1]["cpu_process_per_cycle_us"]
+    print(f"two buses / one: loop CPU x{loop_x:.2f}, process CPU x{proc_x:.2f}")
+    return 0
+
+
 # ------------------------------------------------------------------ (b) two processes
 
 
@@ -695,6 +766,11 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only (c): the highest watched frame rate run with no missed cycle",
     )
+    p.add_argument(
+        "--buses",
+        action="store_true",
+        help="only (d): the loop's CPU per cycle on one bus and on two redundant ones",
+    )
     p.add_argument("--_capacity", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--_flood", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--rate", type=float, default=8000.0, help=argparse.SUPPRESS)
@@ -713,6 +789,8 @@ def main(argv: list[str] | None = None) -> int:
         return in_capacity(args)
     if args.capacity:
         return run_capacity(args)
+    if args.buses:
+        return run_buses(args.duration)
     if args._watch:
         return watch_process(args.duration)
     if args.rt or args.cpu_latency is not None:
