@@ -122,7 +122,7 @@ def test_both_buses_carry_every_sensor_and_each_frame_counts_once() -> None:
 
 def test_a_cut_bus_costs_no_cycle_and_no_quality_when_every_sensor_is_on_both() -> None:
     config = dual_config()
-    scenario = dual_scenario(config, 3.0, {"A": {"cut": {"from_s": 1.0, "until_s": 2.0}}})
+    scenario = dual_scenario(config, 3.0, {"A": {"cut": {"start_s": 1.0, "end_s": 2.0}}})
     gw, stepper, steps = _run(config, scenario)
     assert len(steps) == 300 and stepper.stats.missed_deadlines == 0
     assert (_quality(steps) == 4).all()
@@ -137,7 +137,7 @@ def test_lanes_split_across_buses_lose_two_lanes_with_a_cut_bus() -> None:
     remain: quality 2 (the number of valid signals voted), the vote the mean of lanes 3
     and 4; before the cut all four."""
     config = dual_config(split=True)
-    scenario = dual_scenario(config, 3.0, {"A": {"cut": {"from_s": 1.0, "until_s": 2.0}}})
+    scenario = dual_scenario(config, 3.0, {"A": {"cut": {"start_s": 1.0, "end_s": 2.0}}})
     gw, _, steps = _run(config, scenario)
     quality = _quality(steps)
     assert (quality[:100] == 4).all()
@@ -225,7 +225,7 @@ def test_e2e_a_counter_repeated_on_one_bus_is_still_caught() -> None:
 def test_a_babbling_node_on_one_bus_changes_no_vote() -> None:
     config = dual_config()
     scenario = dual_scenario(
-        config, 2.0, {"B": {"babble": {"from_s": 0.5, "until_s": 1.5, "rate_hz": 20000}}}
+        config, 2.0, {"B": {"babble": {"start_s": 0.5, "end_s": 1.5, "rate_hz": 20000}}}
     )
     gw, _, steps = _run(config, scenario)
     a, b = gw.pipeline.redundancy.counts
@@ -237,7 +237,7 @@ def test_a_babbling_node_on_one_bus_changes_no_vote() -> None:
 
 def test_the_bus_status_frame_has_a_page_per_bus_with_its_health() -> None:
     config = dual_config()
-    scenario = dual_scenario(config, 3.0, {"A": {"cut": {"from_s": 1.0, "until_s": 3.0}}})
+    scenario = dual_scenario(config, 3.0, {"A": {"cut": {"start_s": 1.0, "end_s": 3.0}}})
     gw, stepper, steps = _run(config, scenario)
     db = gw.db
     msg = db.get_message_by_name("QV_BusStatus")
@@ -256,7 +256,7 @@ def test_the_bus_status_frame_has_a_page_per_bus_with_its_health() -> None:
 @pytest.mark.parametrize("fmt", ["blf", "asc", "log"])
 def test_a_dual_bus_log_maps_its_channels_to_the_buses(tmp_path, fmt) -> None:
     config = dual_config()
-    scenario = dual_scenario(config, 1.0, {"A": {"cut": {"from_s": 0.5, "until_s": 1.0}}})
+    scenario = dual_scenario(config, 1.0, {"A": {"cut": {"start_s": 0.5, "end_s": 1.0}}})
     gw = build(config)
     sim = Simulation(scenario, gw.config, gw.db)
     out = tmp_path / f"dual.{fmt}"

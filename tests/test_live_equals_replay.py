@@ -158,7 +158,7 @@ def test_live_equals_replay_on_two_buses(tmp_path):
     config_path.write_text(yaml.safe_dump(data))
     gw = load(config_path, mode="frame")
     spec = load_scenario(SCENARIO)
-    faults = {"A": {"cut": {"from_s": 10.0, "until_s": 11.0}}, "B": {"delay_s": 0.0002}}
+    faults = {"A": {"cut": {"start_s": 10.0, "end_s": 11.0}}, "B": {"delay_s": 0.0002}}
     buses_spec = parse_bus_faults(Section({"buses": faults}, "", "test"), spec.duration_s)
     spec = dataclasses.replace(spec, buses=buses_spec)
     sim = Simulation(spec, gw.config, gw.db)

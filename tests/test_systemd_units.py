@@ -109,7 +109,12 @@ NETWORK_KEYS = {
 
 
 @pytest.mark.parametrize(
-    ("name", "known"), [("vcan0.netdev", NETDEV_KEYS), ("vcan0.network", NETWORK_KEYS)]
+    ("name", "known"),
+    [
+        (f"{link}.{kind}", NETDEV_KEYS if kind == "netdev" else NETWORK_KEYS)
+        for link in ("vcan0", "vcan1")  # vcan1: bus B of config/bench-dual.yaml
+        for kind in ("netdev", "network")
+    ],
 )
 def test_networkd_files(name: str, known: dict[str, set[str]]) -> None:
     """systemd-analyze cannot verify networkd files: check sections and keys by hand."""
@@ -118,7 +123,8 @@ def test_networkd_files(name: str, known: dict[str, set[str]]) -> None:
         assert section in known, f"{name}: unknown section [{section}]"
         unknown = set(cp[section]) - known[section]
         assert not unknown, f"{name}: unknown keys {unknown} in [{section}]"
+    link = name.split(".")[0]
     if name.endswith(".netdev"):
-        assert cp["NetDev"]["Kind"] == "vcan" and cp["NetDev"]["Name"] == "vcan0"
+        assert cp["NetDev"]["Kind"] == "vcan" and cp["NetDev"]["Name"] == link
     else:
-        assert cp["Match"]["Name"] == "vcan0"
+        assert cp["Match"]["Name"] == link

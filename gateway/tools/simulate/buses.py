@@ -9,13 +9,13 @@ section adds what happens to a bus (docs/replay.md):
 
     buses:
       A:
-        cut: {from_s: 2.0, until_s: 4.0}    # nothing on A meanwhile (a cut wire)
+        cut: {start_s: 2.0, end_s: 4.0}    # nothing on A meanwhile (a cut wire)
         delay_s: 0.0002                     # A's copies this much after the frame's time
       B:
-        babble: {from_s: 1.0, until_s: 1.5, id: 0x001, rate_hz: 5000}
+        babble: {start_s: 1.0, end_s: 1.5, id: 0x001, rate_hz: 5000}
 
 ``cut`` (one interval or a list) drops every frame of the bus within
-``[from_s, until_s)`` (scenario time, from cycle 0); ``babble`` is a node flooding
+``[start_s, end_s)`` (scenario time, from cycle 0); ``babble`` is a node flooding
 the bus with frames of ``id`` (8 bytes of 0xFF) at ``rate_hz``; ``delay_s`` is the
 bus's skew. A log written by ``quadvote simulate`` puts each bus on its log channel
 (:func:`log_channel`): BLF and ASC channel numbers, candump interface names.
@@ -43,15 +43,15 @@ class BusFaults:
     name: str
     cuts: tuple[tuple[float, float], ...] = ()
     delay_s: float = 0.0
-    babble: tuple[float, float, int, float] | None = None  # from_s, until_s, id, rate_hz
+    babble: tuple[float, float, int, float] | None = None  # start_s, end_s, id, rate_hz
 
     def cut_at(self, t: float) -> bool:
         return any(a <= t < b for a, b in self.cuts)
 
 
 def _interval(s: Section, duration: float) -> tuple[float, float]:
-    a = s.number("from_s", 0.0, ge=0)
-    b = s.number("until_s", duration, gt=a)
+    a = s.number("start_s", 0.0, ge=0)
+    b = s.number("end_s", duration, gt=a)
     return a, b
 
 
