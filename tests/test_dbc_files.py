@@ -25,8 +25,9 @@ def test_committed_files_equal_the_generator() -> None:
 
 
 def test_databases_are_realistic() -> None:
-    # the bench's own frames: Reset, status and health; the benchmark's: Reset and status
-    for path, n, own in ((BENCH_DBC, 3, 3), (BENCH16_DBC, 16, 2)):
+    # the bench's own frames: Reset, status, health and bench-dual.yaml's bus status; the
+    # benchmark's: Reset and status
+    for path, n, own in ((BENCH_DBC, 3, 4), (BENCH16_DBC, 16, 2)):
         db = cantools.database.load_file(str(path), strict=True)
         ids = [m.frame_id for m in db.messages]
         assert len(ids) == len(set(ids)) and all(i <= 0x7FF for i in ids)
@@ -45,6 +46,22 @@ def test_databases_are_realistic() -> None:
         assert value.is_signed and value.unit == "deg" and value.scale == 0.01
         quality = db.get_message_by_name("AOA_Vote").get_signal_by_name("AOA_Quality")
         assert quality.maximum == 4 and quality.choices[4] == "FourSignals"
+
+
+def test_the_bench_bus_status_frame_has_a_page_per_bus_of_bench_dual() -> None:
+    from gateway.canbus.bus_page import BUS_PAGE_FIELDS
+
+    db = cantools.database.load_file(str(BENCH_DBC), strict=True)
+    msg = db.get_message_by_name("QV_BusStatus")
+    assert msg.frame_id == 0x3F3 and msg.length == 8 and msg.is_multiplexed()
+    mux = msg.get_signal_by_name("QV_BusPage")
+    assert mux.is_multiplexer and mux.choices == {0: "A", 1: "B"}
+    for page, bus in enumerate("AB"):
+        for f in BUS_PAGE_FIELDS:
+            sig = msg.get_signal_by_name(f"QV_{bus}_{f.suffix}")
+            assert (sig.start, sig.length, sig.multiplexer_ids) == (f.start, f.bits, [page])
+    page = msg.encode({"QV_BusPage": 1, **{f"QV_B_{f.suffix}": 1 for f in BUS_PAGE_FIELDS}})
+    assert msg.decode(page)["QV_B_SilentMs"] == 1
 
 
 def test_the_bench_health_frame_carries_every_counter_the_heartbeat_has_no_room_for() -> None:

@@ -271,3 +271,43 @@ def test_a_dual_bus_log_maps_its_channels_to_the_buses(tmp_path, fmt) -> None:
     steps = list(stepper.run(frames, until=sim.spec.start_s + 1.0))
     assert (_quality(steps) == 4).all()
     assert load_config_dbc(config) is not None
+
+
+def test_quadvote_dbc_writes_the_bus_status_frame_and_check_config_checks_it(tmp_path) -> None:
+    """A dual config on a DBC without QV_BusStatus: the default is not sent; ``quadvote
+    dbc`` writes it (a page per bus) and the config with both DBCs is clean; a page signal
+    missing from a DBC is a one-line error naming it."""
+    import cantools
+    import yaml
+
+    from gateway.canbus import dbcgen
+    from gateway.canbus.check import check
+    from gateway.canbus.dbctext import render_own
+
+    data = dual_dict()
+    data["bus"][0]["name"], data["bus"][1]["name"] = "Left", "Right"
+    data["bus_status"] = {"message": "QV_Buses", "frame_id": 0x3F5}
+    config = parse_config(data, "dual.yaml", DATA)
+    db = load_config_dbc(config)
+    messages = dbcgen.plan(config, db)
+    assert [m.name for m in messages] == ["QV_Buses"]
+    path = tmp_path / "own.dbc"
+    path.write_text(render_own(config, messages, "own"))
+    data["dbc"] = [data["dbc"], str(path)]
+    both = parse_config(data, "dual.yaml", DATA)
+    report = check(both, load_config_dbc(both))
+    assert not report.errors, report.errors
+    own = cantools.database.load_file(str(path))
+    assert own.get_message_by_name("QV_Buses").get_signal_by_name("QV_Right_SilentMs").length == 16
+    # one signal missing: the error names the page and the signal
+    text = path.read_text().replace(
+        " SG_ QV_Right_Frames m1 : 8|16@1+ (1,0) [0|65535]",
+        " SG_ QV_Right_Framez m1 : 8|16@1+ (1,0) [0|65535]",
+    )
+    path.write_text(text)
+    report = check(both, load_config_dbc(both))
+    lines = [report.line(e) for e in report.errors]
+    assert any(
+        "signal 'QV_Right_Frames' of page 1 (bus Right) is not in QV_Buses" in x for x in lines
+    ), lines
+    assert yaml.safe_dump(data)  # the mapping is a config file as it is

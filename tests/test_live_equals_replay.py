@@ -55,12 +55,56 @@ class PlayingClock(Clock):
             self.t = t
             while self.next < len(self.frames) and self.frames[self.next][1] == t:
                 msg = self.frames[self.next][0]
-                self.sender.send(msg)
+                self.send(msg)
                 self.played.append((msg, t))
                 self.next += 1
+            self.settle()
         else:
             self.t = max(self.t, end)
         return 0.0
+
+    def send(self, msg: can.Message) -> None:
+        self.sender.send(msg)
+
+    def settle(self) -> None:
+        """The frames just sent are where the loop's wait sees them (the virtual bus: at once)."""
+
+
+def _run_live(gw, bus, clock, monitor, n_frames):
+    """The loop on ``bus`` until every frame is played; (its statistics, the outputs seen)."""
+    out_ids = {gw.db.get_message_by_name(v.output.message).frame_id for v in gw.config.variables}
+    live_out: list[can.Message] = []
+
+    def after_slot(loop) -> None:
+        while (m := monitor.recv(0)) is not None:
+            if m.arbitration_id in out_ids:
+                live_out.append(m)
+        if clock.next >= n_frames:
+            loop.request_stop()
+
+    loop = Loop.of(gw, bus, clock=clock, after_slot=after_slot)
+    try:
+        return loop.run(), live_out
+    finally:
+        bus.shutdown()
+        monitor.shutdown()
+
+
+def _replay_equals(tmp_path, config, played, live_out, steps, out_ids, channel=None):
+    """The captured inputs as a candump log, replayed in frame mode: the same voted frames."""
+    captured = tmp_path / "captured.log"
+    with LogWriter(captured, "log") as w:
+        for msg, t in played:
+            if channel is not None:
+                msg.channel = channel(msg)
+            w.write(msg, t)
+    outdir = tmp_path / "replay"
+    args = ["replay", str(captured), "-c", str(config), "-o", str(outdir), "--mode", "frame"]
+    assert main(args) == 0
+    replay_out = [m for m, _ in read_logs([outdir / "captured.log"]) if m.arbitration_id in out_ids]
+    assert len(live_out) == len(replay_out) == steps
+    for k, (a, b) in enumerate(zip(live_out, replay_out, strict=True)):
+        assert (a.arbitration_id, bytes(a.data)) == (b.arbitration_id, bytes(b.data)), k
 
 
 def test_live_equals_replay(tmp_path):
@@ -75,37 +119,13 @@ def test_live_equals_replay(tmp_path):
     clock = PlayingClock(frames[0][1] - gw.settings.period_s / 2, frames, sender)
     bus = GatewayBus.open(gw.config.bus, gw.pipeline.can_filters(), clock=clock)
     out_ids = {gw.db.get_message_by_name(v.output.message).frame_id for v in gw.config.variables}
-    live_out: list[can.Message] = []
-
-    def after_slot(loop) -> None:
-        while (m := monitor.recv(0)) is not None:
-            if m.arbitration_id in out_ids:
-                live_out.append(m)
-        if clock.next >= len(frames):
-            loop.request_stop()
-
-    loop = Loop.of(gw, bus, clock=clock, after_slot=after_slot)
     try:
-        stats = loop.run()
+        stats, live_out = _run_live(gw, bus, clock, monitor, len(frames))
     finally:
-        bus.shutdown()
         sender.shutdown()
-        monitor.shutdown()
     assert len(clock.played) == len(frames) == 4 * sim.n_cycles
     assert stats.frame_steps == sim.n_cycles  # every cycle stepped on its sensors' frames
-
-    # the captured inputs as a candump log, replayed in frame mode
-    captured = tmp_path / "captured.log"
-    with LogWriter(captured, "log") as w:
-        for msg, t in clock.played:
-            w.write(msg, t)
-    outdir = tmp_path / "replay"
-    args = ["replay", str(captured), "-c", str(CONFIG), "-o", str(outdir), "--mode", "frame"]
-    assert main(args) == 0
-    replay_out = [m for m, _ in read_logs([outdir / "captured.log"]) if m.arbitration_id in out_ids]
-    assert len(live_out) == len(replay_out) == stats.steps
-    for k, (a, b) in enumerate(zip(live_out, replay_out, strict=True)):
-        assert (a.arbitration_id, bytes(a.data)) == (b.arbitration_id, bytes(b.data)), k
+    _replay_equals(tmp_path, CONFIG, clock.played, live_out, stats.steps, out_ids)
     # and what was voted is the paper's: quality 0 at the end, voted value frozen at 6.45
     vote = gw.db.get_message_by_name("AOA_Vote")
     last = vote.decode(bytes(live_out[-1].data), decode_choices=False)
@@ -122,24 +142,15 @@ class DualPlayingClock(PlayingClock):
         self.senders, self.readers = senders, readers
         self.sent = dict.fromkeys(senders, 0)
 
-    def real_seconds(self, span: float) -> float:
-        end = self.t + span
-        if self.next < len(self.frames) and self.frames[self.next][1] < end:
-            t = self.frames[self.next][1]
-            self.t = t
-            while self.next < len(self.frames) and self.frames[self.next][1] == t:
-                msg = self.frames[self.next][0]
-                self.senders[msg.channel].send(msg)
-                self.sent[msg.channel] += 1
-                self.played.append((msg, t))
-                self.next += 1
-            for name, n in self.sent.items():
-                reader = self.readers[name]()
-                while reader is not None and reader.received < n:
-                    time.sleep(1e-4)
-        else:
-            self.t = max(self.t, end)
-        return 0.0
+    def send(self, msg: can.Message) -> None:
+        self.senders[msg.channel].send(msg)
+        self.sent[msg.channel] += 1
+
+    def settle(self) -> None:
+        for name, n in self.sent.items():
+            reader = self.readers[name]()
+            while reader is not None and reader.received < n:
+                time.sleep(1e-4)
 
 
 def test_live_equals_replay_on_two_buses(tmp_path):
@@ -173,37 +184,17 @@ def test_live_equals_replay_on_two_buses(tmp_path):
         buses.append(GatewayBus.open(b, gw.pipeline.can_filters(n), clock=clock))
     bus_set = BusSet(buses, list(names))
     out_ids = {gw.db.get_message_by_name(v.output.message).frame_id for v in gw.config.variables}
-    live_out: list[can.Message] = []
-
-    def after_slot(loop) -> None:
-        while (m := monitor.recv(0)) is not None:
-            if m.arbitration_id in out_ids:
-                live_out.append(m)
-        if clock.next >= len(frames):
-            loop.request_stop()
-
-    loop = Loop.of(gw, bus_set, clock=clock, after_slot=after_slot)
     try:
-        stats = loop.run()
+        stats, live_out = _run_live(gw, bus_set, clock, monitor, len(frames))
     finally:
-        bus_set.shutdown()
         for s in senders.values():
             s.shutdown()
-        monitor.shutdown()
     assert len(clock.played) == len(frames) == 8 * sim.n_cycles - 4 * 100  # A cut 1 s
     assert stats.frame_steps == sim.n_cycles
     red = gw.pipeline.redundancy
     assert red.counts[1].duplicates > 0 and red.counts[0].frames == 4 * (sim.n_cycles - 100)
-
-    captured = tmp_path / "captured.log"
-    with LogWriter(captured, "log") as w:
-        for msg, t in clock.played:
-            msg.channel = names[msg.channel]  # candump: each bus on its interface name
-            w.write(msg, t)
-    outdir = tmp_path / "replay"
-    args = ["replay", str(captured), "-c", str(config_path), "-o", str(outdir), "--mode", "frame"]
-    assert main(args) == 0
-    replay_out = [m for m, _ in read_logs([outdir / "captured.log"]) if m.arbitration_id in out_ids]
-    assert len(live_out) == len(replay_out) == stats.steps
-    for k, (a, b) in enumerate(zip(live_out, replay_out, strict=True)):
-        assert (a.arbitration_id, bytes(a.data)) == (b.arbitration_id, bytes(b.data)), k
+    # candump: each bus on its interface name, mapped back by the config's log channels
+    _replay_equals(
+        tmp_path, config_path, clock.played, live_out, stats.steps, out_ids,
+        channel=lambda m: names[m.channel],
+    )  # fmt: skip

@@ -379,13 +379,34 @@ E2E_CRC_TEXT = "AUTOSAR E2E profile {} CRC over the Data ID and the frame (docs/
 E2E_COUNTER_TEXT = "AUTOSAR E2E alive counter, +1 per frame."
 
 
+def _paged_message(
+    message: str,
+    frame_id: int,
+    nodes: Nodes,
+    cycle_ms: int | None,
+    mux: tuple[str, int, str, tuple[tuple[int, str], ...]],
+    pages: list[tuple[int, list[tuple[str, int, int, str, tuple[tuple[int, str], ...]]]]],
+    comment: str,
+) -> MessageDef:
+    """A multiplexed 8-byte status frame: ``mux`` (name, bits, comment, page names) and per
+    page its signals (name, start, bits, comment, choices), unsigned integers."""
+    receivers = nodes.consumers or (NO_NODE,)
+    name, bits, text, names = mux
+    head = _signal(name, 0, bits, receivers, text, (1 << bits) - 1, names)
+    signals = [dataclasses.replace(head, mux="M")]
+    for page, fields in pages:
+        for sname, start, width, ftext, choices in fields:
+            sd = _signal(sname, start, width, receivers, ftext, (1 << width) - 1, choices)
+            signals.append(dataclasses.replace(sd, mux=f"m{page}"))
+    return MessageDef(message, frame_id, 8, nodes.gateway, tuple(signals), comment, cycle_ms)
+
+
 def e2e_status_message(
     config: GatewayConfig, frame_id: int, *, nodes: Nodes, cycle_ms: int | None
 ) -> MessageDef:
     """The E2E status frame: one page per protected sensor (gateway.canbus.e2e's page layout)."""
     cfg = config.e2e_status
     assert cfg is not None
-    receivers = nodes.consumers or (NO_NODE,)
     pages = [
         (page_of(v, lane), var.name, lane)
         for v, var in enumerate(config.variables)
@@ -393,35 +414,34 @@ def e2e_status_message(
         if sensor.e2e is not None
     ]
     names = tuple((page, f"{name}_{lane + 1}") for page, name, lane in pages)
-    mux = _signal(
+    mux = (
         f"{cfg.prefix}_E2EPage",
-        0,
         E2E_PAGE_BITS,
-        receivers,
         "The sensor this page is about: 4 x variable + lane - 1 (config order).",
-        (1 << E2E_PAGE_BITS) - 1,
         names,
     )
-    signals = [dataclasses.replace(mux, mux="M")]
-    for page, name, lane in pages:
-        for f in E2E_PAGE_FIELDS:
-            text = f"{f.text[:-1]}: {name} lane {lane + 1}."
-            sd = _signal(
-                page_signal(name, lane, f), f.start, f.bits, receivers, text, (1 << f.bits) - 1,
-                f.choices,
-            )  # fmt: skip
-            signals.append(dataclasses.replace(sd, mux=f"m{page}"))
-    return MessageDef(
-        cfg.message,
-        frame_id,
-        8,
-        nodes.gateway,
-        tuple(signals),
+    fields = [
+        (
+            page,
+            [
+                (
+                    page_signal(name, lane, f),
+                    f.start,
+                    f.bits,
+                    f"{f.text[:-1]}: {name} lane {lane + 1}.",
+                    f.choices,
+                )
+                for f in E2E_PAGE_FIELDS
+            ],
+        )
+        for page, name, lane in pages
+    ]
+    return _paged_message(
+        cfg.message, frame_id, nodes, cycle_ms, mux, fields,
         "E2E status of the protected sensors: one page per sensor, the next page with every "
         "status frame; the newest frame's verdict and the frames refused per reason since "
         "start (saturating at 8191).",
-        cycle_ms,
-    )
+    )  # fmt: skip
 
 
 def bus_status_message(
@@ -430,31 +450,34 @@ def bus_status_message(
     """The bus status frame: one page per bus (gateway.canbus.bus_page's page layout)."""
     cfg = config.bus_status
     assert cfg is not None
-    receivers = nodes.consumers or (NO_NODE,)
     names = config.bus_names
-    mux = _signal(
-        bus_mux(cfg.prefix), 0, BUS_PAGE_BITS, receivers,
+    mux = (
+        bus_mux(cfg.prefix),
+        BUS_PAGE_BITS,
         "The bus this page is about: its position in the config's bus list, from 0.",
-        (1 << BUS_PAGE_BITS) - 1, tuple(enumerate(names)),
-    )  # fmt: skip
-    signals = [dataclasses.replace(mux, mux="M")]
-    for page, name in enumerate(names):
-        for f in BUS_PAGE_FIELDS:
-            sd = _signal(
-                bus_signal(cfg.prefix, name, f), f.start, f.bits, receivers,
-                f"{f.text[:-1]}: bus {name}.", (1 << f.bits) - 1, f.choices,
-            )  # fmt: skip
-            signals.append(dataclasses.replace(sd, mux=f"m{page}"))
-    return MessageDef(
-        cfg.message,
-        frame_id,
-        8,
-        nodes.gateway,
-        tuple(signals),
+        tuple(enumerate(names)),
+    )
+    fields = [
+        (
+            page,
+            [
+                (
+                    bus_signal(cfg.prefix, name, f),
+                    f.start,
+                    f.bits,
+                    f"{f.text[:-1]}: bus {name}.",
+                    f.choices,
+                )
+                for f in BUS_PAGE_FIELDS
+            ],
+        )
+        for page, name in enumerate(names)
+    ]
+    return _paged_message(
+        cfg.message, frame_id, nodes, cycle_ms, mux, fields,
         "Health of each redundant bus: one page per bus, the next page with every status "
         "frame; counters since start, saturating (the frame counter wraps).",
-        cycle_ms,
-    )
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------- planning

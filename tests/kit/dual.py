@@ -4,7 +4,6 @@ the simulator's frames on each bus they go on, and the live loop on both."""
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -18,8 +17,9 @@ from gateway.daemon.loop import Loop
 from gateway.files.config import GatewayConfig, parse_config
 from gateway.tools.play import Pacer, Player
 from gateway.tools.simulate import ScenarioSpec, Simulation, parse_scenario
+from kit.built import Built
 from kit.configs import demo_dict
-from kit.live import unique_channel
+from kit.live import Sensors, unique_channel
 from kit.paths import DATA
 
 
@@ -69,7 +69,7 @@ def dual_scenario(
 
 
 @dataclass
-class DualRig:
+class DualRig(Built):
     """The gateway on buses A and B (virtual channels of its own), its bus set and loop."""
 
     gw: builder.Gateway
@@ -78,14 +78,6 @@ class DualRig:
     loop: Loop
     allow: dict[str, threading.Event]  # clear one: that bus cannot be reopened
     opened: dict[str, list[can.BusABC]]
-
-    @property
-    def config(self) -> GatewayConfig:
-        return self.gw.config
-
-    @property
-    def db(self) -> Any:
-        return self.gw.db
 
     def vbus(self, name: str) -> can.BusABC:
         return can.Bus(interface="virtual", channel=self.channels[name], receive_own_messages=False)
@@ -125,29 +117,22 @@ def make_dual_rig(
     return DualRig(gw, channels, bus_set, Loop.of(gw, bus_set), allow, opened)
 
 
-class DualSensors(threading.Thread):
+class DualSensors(Sensors):
     """The simulator's frames of ``scenario`` on each bus they go on, at their times on the
     monotonic clock, by ``quadvote play``'s player onto a bus set of its own."""
 
     def __init__(self, rig: DualRig, scenario: ScenarioSpec | None = None) -> None:
-        super().__init__(name="test-dual-sensors", daemon=True)
+        threading.Thread.__init__(self, name="test-dual-sensors", daemon=True)
         spec = scenario or dual_scenario(rig.config)
         self.sim = Simulation(spec, rig.config, rig.db)
         senders = [
             GatewayBus(lambda n=n: rig.vbus(n), name=f"{n} (test sensors)") for n in rig.channels
         ]
-        self.buses = BusSet(senders, list(rig.channels))
+        self.bus = BusSet(senders, list(rig.channels))  # type: ignore[assignment]
         self.pacer = Pacer()
-        self.player = Player(self.buses, self.pacer)
-
-    def run(self) -> None:
-        self.pacer.wall0, self.pacer.t0 = time.monotonic(), self.sim.spec.start_s
-        self.player.play((msg, t, 0) for msg, t in self.sim.frames())
-
-    def stop(self) -> None:
-        self.player.request_stop()
-        self.join(5.0)
-        self.buses.shutdown()
+        self.player = Player(self.bus, self.pacer, on_sent=self._sent)
+        self._first = self.sim.spec.start_s + self.sim.spec.phase_s
+        self.cycles = 0
 
 
 def collect(bus: can.BusABC, into: list[can.Message], keep: Callable[[can.Message], bool]) -> None:

@@ -32,7 +32,7 @@ status frames and their roles), ``reset`` (the Reset sources and ``reset_policy`
 that several sections read). This package is the entry point: import from here.
 """
 
-from gateway.files.config.buses import BusConfig, BusStatusConfig
+from gateway.files.config.buses import BusConfig
 from gateway.files.config.e2e import E2EConfig
 from gateway.files.config.outputs import OutputConfig, OutputSignal
 from gateway.files.config.reset import SignalRef
@@ -40,6 +40,7 @@ from gateway.files.config.status import (
     MAX_STATUS_MESSAGES,
     STATUS_ROLES,
     WRAPPING_STATUS,
+    BusStatusConfig,
     E2EStatusConfig,
     StatusConfig,
     StatusRole,

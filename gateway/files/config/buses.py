@@ -31,7 +31,6 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 from gateway.errors import ConfigError
-from gateway.files.config.values import dbc_name, optional_frame_id
 from gateway.files.schema import Section, shown_value
 
 if TYPE_CHECKING:
@@ -64,21 +63,6 @@ class BusConfig:
     name: str = SINGLE_BUS
     #: the channels of a recorded log that carried this bus (as the log numbers them)
     log_channels: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class BusStatusConfig:
-    """The bus status frame: a multiplexed message, one page per bus (docs/config.md).
-
-    ``explicit``: the config names it (then the DBC must have it); otherwise it is the
-    default of a config with two or more buses, sent when the DBC has it.
-    """
-
-    message: str
-    prefix: str  # the page number signal is <prefix>_BusPage
-    key: str
-    frame_id: int | None = None
-    explicit: bool = True
 
 
 def parse_buses(top: Section) -> tuple[BusConfig, ...]:
@@ -211,25 +195,3 @@ def check_bus_names(
 
 def _shown(named: tuple[str, ...] | None) -> str:
     return "every bus" if named is None else shown_value(list(named))
-
-
-def parse_bus_status(
-    top: Section, status: StatusConfig | None, buses: Sequence[BusConfig]
-) -> BusStatusConfig | None:
-    """``bus_status``: a message name or ``{message, prefix, frame_id}``; null: none. Left
-    out, a config with two or more buses has ``<status prefix>_BusStatus``, sent when the
-    DBC has it (``quadvote dbc`` makes it)."""
-    if not top.has("bus_status"):
-        if len(buses) < 2:
-            return None
-        prefix = status.prefix if status is not None else "QV"
-        return BusStatusConfig(f"{prefix}_BusStatus", prefix, "bus_status", None, False)
-    value = top.raw("bus_status")
-    if value is None:
-        return None
-    s = Section({"message": value} if isinstance(value, str) else value, "bus_status", top.source)
-    message = dbc_name(s, "message")
-    prefix = dbc_name(s, "prefix", "QV")
-    frame_id = optional_frame_id(s)
-    s.done()
-    return BusStatusConfig(message, prefix, "bus_status", frame_id, True)

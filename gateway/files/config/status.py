@@ -140,19 +140,25 @@ class StatusConfig:
 
 
 @dataclass(frozen=True)
-class E2EStatusConfig:
-    """The E2E status frame (docs/e2e.md): a multiplexed message, one page per protected
-    sensor with the newest verdict and the counts per reason.
+class PagedFrameConfig:
+    """A multiplexed status frame, one page per subject: the E2E status frame (docs/e2e.md:
+    a page per protected sensor, the newest verdict and the counts per reason) and the bus
+    status frame (docs/config.md: a page per redundant bus).
 
     ``explicit``: the config names it (then the DBC must have it); otherwise it is the
-    default for a config with protected inputs, sent when the DBC has it.
+    default (a config with protected inputs, with two or more buses), sent when the DBC
+    has it.
     """
 
     message: str
-    prefix: str  # the page number signal is <prefix>_E2EPage
+    prefix: str  # the page number signal is <prefix>_E2EPage, <prefix>_BusPage
     key: str
     frame_id: int | None = None
     explicit: bool = True
+
+
+E2EStatusConfig = PagedFrameConfig
+BusStatusConfig = PagedFrameConfig
 
 
 def parse_status(top: Section) -> tuple[StatusConfig, ...]:
@@ -237,6 +243,35 @@ def parse_status(top: Section) -> tuple[StatusConfig, ...]:
     return tuple(out)
 
 
+def _paged_frame(
+    top: Section, key: str, default: str | None, prefix: str
+) -> PagedFrameConfig | None:
+    """``key``: a message name or ``{message, prefix, frame_id}``; null: none. Left out:
+    ``<prefix>_<default>`` (sent when the DBC has it), or none when ``default`` is None."""
+    if not top.has(key):
+        return None if default is None else PagedFrameConfig(
+            f"{prefix}_{default}", prefix, key, None, False
+        )  # fmt: skip
+    value = top.raw(key)
+    if value is None:
+        return None
+    s = Section({"message": value} if isinstance(value, str) else value, key, top.source)
+    message = dbc_name(s, "message")
+    frame_prefix = dbc_name(s, "prefix", "QV")
+    frame_id = optional_frame_id(s)
+    s.done()
+    return PagedFrameConfig(message, frame_prefix, key, frame_id, True)
+
+
+def parse_bus_status(
+    top: Section, status: StatusConfig | None, buses: int
+) -> PagedFrameConfig | None:
+    """``bus_status``: the bus status frame; left out, a config with two or more buses has
+    ``<status prefix>_BusStatus``, sent when the DBC has it (``quadvote dbc`` makes it)."""
+    prefix = status.prefix if status is not None else "QV"
+    return _paged_frame(top, "bus_status", "BusStatus" if buses > 1 else None, prefix)
+
+
 def parse_e2e_status(
     top: Section, status: StatusConfig | None, variables: list[VariableConfig]
 ) -> E2EStatusConfig | None:
@@ -246,22 +281,12 @@ def parse_e2e_status(
     from gateway.canbus.e2e import E2E_MAX_VARIABLES
 
     protected = any(s.e2e is not None for v in variables for s in v.sensors)
-    if not top.has("e2e_status"):
-        if not protected:
-            return None
-        prefix = status.prefix if status is not None else "QV"
-        return E2EStatusConfig(f"{prefix}_E2EStatus", prefix, "e2e_status", None, False)
-    value = top.raw("e2e_status")
-    if value is None:
-        return None
-    if isinstance(value, str):
-        value = {"message": value}
-    s = Section(value, "e2e_status", top.source)
-    message = dbc_name(s, "message")
-    prefix = dbc_name(s, "prefix", "QV")
-    frame_id = optional_frame_id(s)
-    s.done()
+    prefix = status.prefix if status is not None else "QV"
+    cfg = _paged_frame(top, "e2e_status", "E2EStatus" if protected else None, prefix)
+    if cfg is None or not cfg.explicit:
+        return cfg
     if not protected:
+        value = top.raw("e2e_status")
         raise top.fail("e2e_status", "needs E2E-protected inputs (e2e: on a variable)", value)
     protected_vars = [v for v in variables if any(x.e2e is not None for x in v.sensors)]
     if variables.index(protected_vars[-1]) >= E2E_MAX_VARIABLES:
@@ -270,4 +295,4 @@ def parse_e2e_status(
             f"pages tell apart the first {E2E_MAX_VARIABLES} variables only: put the protected "
             "ones first",
         )
-    return E2EStatusConfig(message, prefix, "e2e_status", frame_id, True)
+    return cfg

@@ -16,13 +16,7 @@ from typing import Any
 
 from gateway.core.reset import ResetPolicy
 from gateway.errors import ConfigError
-from gateway.files.config.buses import (
-    BusConfig,
-    BusStatusConfig,
-    check_bus_names,
-    parse_bus_status,
-    parse_buses,
-)
+from gateway.files.config.buses import BusConfig, check_bus_names, parse_buses
 from gateway.files.config.reset import (
     SignalRef,
     check_reset_sources,
@@ -30,8 +24,10 @@ from gateway.files.config.reset import (
     parse_reset_sources,
 )
 from gateway.files.config.status import (
+    BusStatusConfig,
     E2EStatusConfig,
     StatusConfig,
+    parse_bus_status,
     parse_e2e_status,
     parse_status,
 )
@@ -187,7 +183,7 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
     reset_policy = parse_reset_policy(top, rate, base, [v.name for v in variables])
     e2e_status = parse_e2e_status(top, status, variables)
     check_bus_names(source, buses, variables, statuses)
-    bus_status = parse_bus_status(top, status, buses)
+    bus_status = parse_bus_status(top, status, len(buses))
     top.done()
     return GatewayConfig(
         source=source,
