@@ -218,7 +218,10 @@ def test_fast_packer_equals_cantools_encode(bench) -> None:
     rng = random.Random(3)
     for msg in db.messages:
         pack = packer(msg)
-        assert pack.__name__ == "fast"
+        # the multiplexed bus status frame (a page per bus) is cantools' to encode
+        assert pack.__name__ == ("slow" if msg.is_multiplexed() else "fast"), msg.name
+        if msg.is_multiplexed():
+            continue
         for _ in range(50):
             d = {}
             for sig in msg.signals:
@@ -261,6 +264,8 @@ def test_vector_packer_equals_strict_cantools_encode_on_every_message(dbc_path) 
     db = load_dbc(dbc_path)
     rng = random.Random(5)
     for msg in db.messages:
+        if msg.is_multiplexed():  # the bus status frame's pages: cantools encodes them
+            continue
         plan = _whole_message_plan(msg)
         ncols = len(plan.names)
         vp = VectorPacker.build([plan], ncols)

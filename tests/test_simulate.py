@@ -90,6 +90,9 @@ def test_every_shipped_scenario_simulates(path, bench):
     if kinds & set(E2E_FAULTS):  # the E2E faults need E2E-protected sensors
         gw = load(ROOT / "config" / "bench-e2e.yaml")
         bench = (gw.config, gw.db)
+    if spec.buses:  # the faults of redundant buses need a config with two
+        gw = load(ROOT / "config" / "bench-dual.yaml")
+        bench = (gw.config, gw.db)
     sim = Simulation(spec, *bench)
     n = sum(1 for _ in itertools.islice(sim.frames(), 4000))
     assert n > 0
@@ -105,8 +108,10 @@ def test_one_scenario_per_fault_kind_is_shipped():
         for var in spec.variables:
             kinds |= {f.kind for f in var.faults}
             kinds |= {f.kind for s in var.sensors for f in s.faults}
-            assert path.stem == "paper" or any(
-                path.stem in {f.kind for f in (*var.faults, *s.faults)} for s in var.sensors
+            assert (
+                path.stem == "paper"
+                or spec.buses
+                or any(path.stem in {f.kind for f in (*var.faults, *s.faults)} for s in var.sensors)
             )
     assert kinds == set(SENSOR_FAULTS) | set(VARIABLE_FAULTS)
 
