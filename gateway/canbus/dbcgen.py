@@ -30,6 +30,8 @@ the same functions, so the two can never drift apart.
   source protects it.
 * **E2E status**: for a config with protected inputs, the multiplexed E2E status
   frame of :data:`gateway.canbus.e2e.E2E_PAGE_FIELDS`: one page per protected sensor.
+* **Bus status**: for a config with redundant buses, the multiplexed bus status
+  frame of :data:`gateway.canbus.bus_page.BUS_PAGE_FIELDS`: one page per bus.
 
 The definitions are :class:`~gateway.canbus.dbctext.MessageDef` objects;
 :mod:`gateway.canbus.dbctext` writes them as DBC text.
@@ -44,6 +46,7 @@ from dataclasses import dataclass, field
 
 from cantools.database.can import Database, Signal
 
+from gateway.canbus.bus_page import BUS_PAGE_BITS, BUS_PAGE_FIELDS, bus_mux, bus_signal
 from gateway.canbus.dbc import FD_LENGTHS, find_message, find_signal, frame_key
 from gateway.canbus.dbctext import NO_NODE, MessageDef, SignalDef, num
 from gateway.canbus.e2e import E2E_PAGE_BITS, E2E_PAGE_FIELDS, page_of, page_signal
@@ -376,13 +379,34 @@ E2E_CRC_TEXT = "AUTOSAR E2E profile {} CRC over the Data ID and the frame (docs/
 E2E_COUNTER_TEXT = "AUTOSAR E2E alive counter, +1 per frame."
 
 
+def _paged_message(
+    message: str,
+    frame_id: int,
+    nodes: Nodes,
+    cycle_ms: int | None,
+    mux: tuple[str, int, str, tuple[tuple[int, str], ...]],
+    pages: list[tuple[int, list[tuple[str, int, int, str, tuple[tuple[int, str], ...]]]]],
+    comment: str,
+) -> MessageDef:
+    """A multiplexed 8-byte status frame: ``mux`` (name, bits, comment, page names) and per
+    page its signals (name, start, bits, comment, choices), unsigned integers."""
+    receivers = nodes.consumers or (NO_NODE,)
+    name, bits, text, names = mux
+    head = _signal(name, 0, bits, receivers, text, (1 << bits) - 1, names)
+    signals = [dataclasses.replace(head, mux="M")]
+    for page, fields in pages:
+        for sname, start, width, ftext, choices in fields:
+            sd = _signal(sname, start, width, receivers, ftext, (1 << width) - 1, choices)
+            signals.append(dataclasses.replace(sd, mux=f"m{page}"))
+    return MessageDef(message, frame_id, 8, nodes.gateway, tuple(signals), comment, cycle_ms)
+
+
 def e2e_status_message(
     config: GatewayConfig, frame_id: int, *, nodes: Nodes, cycle_ms: int | None
 ) -> MessageDef:
     """The E2E status frame: one page per protected sensor (gateway.canbus.e2e's page layout)."""
     cfg = config.e2e_status
     assert cfg is not None
-    receivers = nodes.consumers or (NO_NODE,)
     pages = [
         (page_of(v, lane), var.name, lane)
         for v, var in enumerate(config.variables)
@@ -390,35 +414,70 @@ def e2e_status_message(
         if sensor.e2e is not None
     ]
     names = tuple((page, f"{name}_{lane + 1}") for page, name, lane in pages)
-    mux = _signal(
+    mux = (
         f"{cfg.prefix}_E2EPage",
-        0,
         E2E_PAGE_BITS,
-        receivers,
         "The sensor this page is about: 4 x variable + lane - 1 (config order).",
-        (1 << E2E_PAGE_BITS) - 1,
         names,
     )
-    signals = [dataclasses.replace(mux, mux="M")]
-    for page, name, lane in pages:
-        for f in E2E_PAGE_FIELDS:
-            text = f"{f.text[:-1]}: {name} lane {lane + 1}."
-            sd = _signal(
-                page_signal(name, lane, f), f.start, f.bits, receivers, text, (1 << f.bits) - 1,
-                f.choices,
-            )  # fmt: skip
-            signals.append(dataclasses.replace(sd, mux=f"m{page}"))
-    return MessageDef(
-        cfg.message,
-        frame_id,
-        8,
-        nodes.gateway,
-        tuple(signals),
+    fields = [
+        (
+            page,
+            [
+                (
+                    page_signal(name, lane, f),
+                    f.start,
+                    f.bits,
+                    f"{f.text[:-1]}: {name} lane {lane + 1}.",
+                    f.choices,
+                )
+                for f in E2E_PAGE_FIELDS
+            ],
+        )
+        for page, name, lane in pages
+    ]
+    return _paged_message(
+        cfg.message, frame_id, nodes, cycle_ms, mux, fields,
         "E2E status of the protected sensors: one page per sensor, the next page with every "
         "status frame; the newest frame's verdict and the frames refused per reason since "
         "start (saturating at 8191).",
-        cycle_ms,
+    )  # fmt: skip
+
+
+def bus_status_message(
+    config: GatewayConfig, frame_id: int, *, nodes: Nodes, cycle_ms: int | None
+) -> MessageDef:
+    """The bus status frame: one page per bus (gateway.canbus.bus_page's page layout)."""
+    cfg = config.bus_status
+    assert cfg is not None
+    names = config.bus_names
+    mux = (
+        bus_mux(cfg.prefix),
+        BUS_PAGE_BITS,
+        "The bus this page is about: its position in the config's bus list, from 0.",
+        tuple(enumerate(names)),
     )
+    fields = [
+        (
+            page,
+            [
+                (
+                    bus_signal(cfg.prefix, name, f),
+                    f.start,
+                    f.bits,
+                    f"{f.text[:-1]}: bus {name}.",
+                    f.choices,
+                )
+                for f in BUS_PAGE_FIELDS
+            ],
+        )
+        for page, name in enumerate(names)
+    ]
+    return _paged_message(
+        cfg.message, frame_id, nodes, cycle_ms, mux, fields,
+        "Health of each redundant bus: one page per bus, the next page with every status "
+        "frame; counters since start, saturating (the frame counter wraps).",
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------- planning
@@ -527,6 +586,8 @@ def plan(
     statuses = [st for st in config.status_messages if find_message(db, st.message) is None]
     es = config.e2e_status
     e2e_status = es if es is not None and find_message(db, es.message) is None else None
+    bs = config.bus_status
+    bus_status = bs if bs is not None and find_message(db, bs.message) is None else None
     for var in outputs:
         ids.reserve(var.output.frame_id, var.output.message, f"{src}{var.output.key}.frame_id")
     for name, (_signals, fid, key) in resets.items():
@@ -535,6 +596,8 @@ def plan(
         ids.reserve(st.frame_id, st.message, f"{src}{st.key}.frame_id")
     if e2e_status is not None:
         ids.reserve(e2e_status.frame_id, e2e_status.message, f"{src}e2e_status.frame_id")
+    if bus_status is not None:
+        ids.reserve(bus_status.frame_id, bus_status.message, f"{src}bus_status.frame_id")
     out: list[MessageDef] = []
     for var in outputs:
         inputs = []
@@ -583,4 +646,7 @@ def plan(
     if e2e_status is not None:
         fid = ids.take(e2e_status.frame_id, e2e_status.message, f"{src}e2e_status")
         out.append(e2e_status_message(config, fid, nodes=nodes, cycle_ms=status_cycle))
+    if bus_status is not None:
+        fid = ids.take(bus_status.frame_id, bus_status.message, f"{src}bus_status")
+        out.append(bus_status_message(config, fid, nodes=nodes, cycle_ms=status_cycle))
     return out

@@ -67,11 +67,18 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from gateway.daemon.builder import load
+    from gateway.files.config.buses import log_channel_map
     from gateway.files.logs import read_logs
     from gateway.tools.replay import ReplayOptions, output_stem, replay
 
     gateway = load(args.config, mode=args.mode)
-    logs = read_logs(args.logs, channel=args.channel, start=args.start, stop=args.stop)
+    logs = read_logs(
+        args.logs,
+        channel=args.channel,
+        start=args.start,
+        stop=args.stop,
+        buses=log_channel_map(gateway.config.buses),  # redundant buses: channel -> bus
+    )
     options = ReplayOptions(
         max_gap=args.max_gap,
         carry_state=args.carry_state,

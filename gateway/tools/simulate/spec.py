@@ -36,6 +36,7 @@ from typing import Any
 from gateway.errors import ConfigError
 from gateway.files.schema import Section
 from gateway.files.yamlfile import read_yaml
+from gateway.tools.simulate.buses import BusFaults, parse_bus_faults
 
 #: log time of cycle 0 by default: 2023-11-14 22:13:20 UTC (a BLF keeps absolute times only
 #: for dates after 1990, and a dated log merges with other recordings)
@@ -133,6 +134,8 @@ class ScenarioSpec:
     variables: tuple[VariableSpec, ...]
     description: str
     resets: tuple[ResetSpec, ...] = ()
+    #: what happens to each redundant bus (gateway.tools.simulate.buses)
+    buses: tuple[BusFaults, ...] = ()
 
 
 def load_scenario(path: str | Path) -> ScenarioSpec:
@@ -165,9 +168,20 @@ def parse_scenario(data: Any, source: str, base: Path) -> ScenarioSpec:
         _reset(Section(r, f"{top.key_path('resets')}[{j}]", source), duration)
         for j, r in enumerate(top.listing("resets", []))
     )
+    buses = parse_bus_faults(top, duration)
     top.done()
     return ScenarioSpec(
-        source, base, duration, rate, start, phase, seed, tuple(variables), description, resets
+        source,
+        base,
+        duration,
+        rate,
+        start,
+        phase,
+        seed,
+        tuple(variables),
+        description,
+        resets,
+        buses,
     )
 
 
