@@ -97,11 +97,13 @@ def test_a_flood_on_one_bus_does_not_starve_the_other() -> None:
         assert wait_for(lambda: rig.loop.stats.steps > 30)
         a0 = red.counts[0].accepted + red.counts[0].duplicates
         cycles0 = rig.loop.stats.steps
+        missed0 = rig.loop.stats.missed_deadlines
         flooder.start()
         time.sleep(1.5)
         collect(monitor_a, seen, lambda m: m.arbitration_id in out_ids)
         a1 = red.counts[0].accepted + red.counts[0].duplicates
         cycles1 = rig.loop.stats.steps
+        missed1 = rig.loop.stats.missed_deadlines
     finally:
         stop.set()
         flooder.join(5.0)
@@ -110,6 +112,13 @@ def test_a_flood_on_one_bus_does_not_starve_the_other() -> None:
         sensors.stop()
         monitor_a.shutdown()
         rig.buses.shutdown()
+    # a machine too loaded to hold the rate under the flood cannot judge starvation: the
+    # sensors time out for want of CPU, not for want of A's frames; say so, not a wrong bound
+    missed = missed1 - missed0
+    assert missed <= 0.1 * (cycles1 - cycles0 + missed), (
+        f"cannot judge: the loop skipped {missed} of {cycles1 - cycles0 + missed} deadlines "
+        "during the flood (this machine could not hold the rate)"
+    )
     assert flooded[0] > 10 * (a1 - a0)  # B carried many times A's traffic
     # A's sensor frames kept coming in: four per cycle (a loaded machine: 3 of 4 at least)
     assert a1 - a0 >= 3 * (cycles1 - cycles0), (a1 - a0, cycles1 - cycles0)
