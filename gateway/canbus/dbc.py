@@ -31,6 +31,7 @@ import cantools
 from cantools.database.can import Database, Message, Node, Signal
 
 from gateway.errors import DbcError
+from gateway.files.bounded import DBC_MAX_BYTES, check_regular
 from gateway.files.config import GatewayConfig
 
 #: payload lengths a CAN FD frame can have
@@ -68,8 +69,7 @@ def _strict_hint(reason: str) -> str:
 def load_dbc(path: str | Path, strict: bool = True) -> Database:
     """Load one DBC (or another cantools format); errors name the file and the reason."""
     p = Path(path)
-    if not p.is_file():
-        raise DbcError(f"{p}: no such DBC file")
+    check_regular(p, DbcError, "DBC file", limit=DBC_MAX_BYTES)  # not /dev/zero, a FIFO ...
     fmt = "dbc" if p.suffix.lower() == ".dbc" else None
     # cantools logs overwritten duplicate ids as a warning; we report them ourselves
     log = logging.getLogger("cantools")

@@ -48,10 +48,18 @@ def _written_by_us(path: Path) -> bool:
     from gateway.canbus.dbctext import MARK
 
     try:
-        head = path.read_text(encoding="utf-8", errors="replace")[:4000]
+        with open(path, "rb") as f:  # check_target refused a device: this is a regular file
+            head = f.read(4000).decode("utf-8", errors="replace")
     except OSError:
         return False
     return f'CM_ "{MARK}' in head
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.samefile(b)
+    except OSError:
+        return a.resolve() == b.resolve()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     from gateway.canbus.check import check
     from gateway.canbus.dbc import load_dbcs
     from gateway.files.config import load_config
-    from gateway.files.logs.write import check_target, write_text
+    from gateway.files.logs.write import check_target, refuse_inputs, write_text
 
     config = load_config(args.config)
     out = check_target(args.output)
@@ -68,7 +76,8 @@ def run(args: argparse.Namespace) -> int:
             f"{out}: exists and was not written by quadvote dbc: it is not overwritten "
             f"(choose another file name)"
         )
-    inputs = [p for p in config.dbc_files if p.resolve() != out.resolve()]
+    inputs = [p for p in config.dbc_files if not _same_file(p, out)]
+    refuse_inputs([out], [p for p in config.files if p not in config.dbc_files] + inputs)
     if not inputs:
         raise DbcError(
             f"{config.source}: dbc: names no DBC file besides {out.name}: the sensor messages "

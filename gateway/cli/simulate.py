@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
 
     from gateway.daemon.builder import load
     from gateway.errors import InputError
-    from gateway.files.logs.write import WRITE_FORMATS
+    from gateway.files.logs.write import WRITE_FORMATS, refuse_inputs
     from gateway.tools.simulate import Simulation, load_scenario, truth_paths, write_simulation
 
     fmt = args.format
@@ -48,8 +48,10 @@ def run(args: argparse.Namespace) -> int:
     gw = load(args.config)
     config, db = gw.config, gw.db
     sim = Simulation(load_scenario(args.scenario), config, db)
-    frames = write_simulation(sim, args.output, fmt, truth=not args.no_truth)
     csv_path, json_path = truth_paths(args.output)
+    outputs = [args.output] if args.no_truth else [args.output, csv_path, json_path]
+    refuse_inputs(outputs, [args.scenario, *config.files])
+    frames = write_simulation(sim, args.output, fmt, truth=not args.no_truth)
     print(
         f"{args.output}: {frames} frames, {sim.n_cycles} cycles at {sim.rate_hz:g} Hz"
         + ("" if args.no_truth else f"; ground truth in {csv_path} and {json_path}"),

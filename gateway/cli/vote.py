@@ -37,13 +37,9 @@ def _input_lines(name: str) -> Iterator[Any]:
     if name == "-":
         yield text_lines(sys.stdin.buffer, "<stdin>")
         return
-    try:
-        f = open(name, "rb")  # noqa: SIM115
-    except IsADirectoryError:
-        raise InputError(f"{name}: is a directory, expected a CSV file") from None
-    except OSError as exc:
-        raise InputError(f"{name}: cannot read: {exc.strerror or exc}") from None
-    with f:
+    from gateway.files.bounded import open_regular
+
+    with open_regular(name, InputError, "CSV file") as f:  # not /dev/zero, not a FIFO
         yield text_lines(f, name)
 
 
@@ -67,6 +63,10 @@ def run(args: argparse.Namespace) -> int:
     from gateway.voter import VoterBank
 
     params = load_params(args.params)
+    if args.output != "-":
+        from gateway.files.logs.write import refuse_inputs
+
+        refuse_inputs([args.output], [args.params, None if args.input == "-" else args.input])
     source = "<stdin>" if args.input == "-" else args.input
     bank = VoterBank(params)
     check = RowCheck(period=1.0 / params.rate_hz)

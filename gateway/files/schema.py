@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 from gateway.errors import ConfigError
@@ -23,9 +23,56 @@ SHOWN_MAX = 120
 
 
 def shown_value(value: Any) -> str:
-    """``repr(value)``, cut to :data:`SHOWN_MAX` characters (always one line)."""
-    text = repr(value)
+    """``repr(value)``, cut to :data:`SHOWN_MAX` characters (always one line).
+
+    Only the start of the value is ever rendered: a value of a billion items (an
+    alias bomb, a huge list) costs no more than a short one.
+    """
+    parts: list[str] = []
+    used = 0
+    for piece in _repr_pieces(value, set()):
+        parts.append(piece)
+        used += len(piece)
+        if used > SHOWN_MAX:
+            break
+    text = "".join(parts)
     return text if len(text) <= SHOWN_MAX else text[: SHOWN_MAX - 3] + "..."
+
+
+def _repr_pieces(value: Any, active: set[int]) -> Iterator[str]:
+    """``repr(value)`` in pieces, lazily, so that a caller can stop after the first few."""
+    if isinstance(value, (list, tuple, dict)) and type(value) in (list, tuple, dict):
+        if id(value) in active:  # a recursive value, as repr shows it
+            yield "[...]" if isinstance(value, list) else "{...}" if isinstance(value, dict) \
+                else "(...)"  # fmt: skip
+            return
+        active.add(id(value))
+        try:
+            if isinstance(value, dict):
+                yield "{"
+                for i, (k, v) in enumerate(value.items()):
+                    yield ", " if i else ""
+                    yield from _repr_pieces(k, active)
+                    yield ": "
+                    yield from _repr_pieces(v, active)
+                yield "}"
+            else:
+                yield "[" if isinstance(value, list) else "("
+                for i, item in enumerate(value):
+                    yield ", " if i else ""
+                    yield from _repr_pieces(item, active)
+                yield "]" if isinstance(value, list) else ",)" if len(value) == 1 else ")"
+        finally:
+            active.discard(id(value))
+        return
+    if isinstance(value, str) and len(value) > 4 * SHOWN_MAX:
+        value = value[: 4 * SHOWN_MAX]  # the rest is never shown (and the quote not closed)
+        yield repr(value)[:-1]
+        return
+    try:
+        yield repr(value)
+    except ValueError:  # an integer of more digits than Python will print
+        yield f"<a whole number of {value.bit_length():,} bits>"
 
 
 class Section:

@@ -11,6 +11,14 @@ each would make a config mean something other than what its author reads:
   silently, so a whole block could vanish unnoticed. The error names the key
   and both lines. Keys merged in with ``<<: *anchor`` may still be overridden,
   as YAML intends.
+
+And the work a file can cost is bounded, so that no file makes ``check-config``
+(or a reload) hang or swallow the memory: only a regular file of at most
+:data:`~gateway.files.bounded.YAML_MAX_BYTES` is read (not ``/dev/zero``, not a
+FIFO); at most :data:`MAX_ALIASES` aliases (``*name``) and :data:`MAX_DEPTH` levels
+of nesting; and the document, with every alias expanded, at most :data:`MAX_NODES`
+nodes. A "billion laughs" file (nine levels of nine aliases each: 387 million
+nodes expanded from a few hundred bytes) is refused as it is read.
 """
 
 from __future__ import annotations
@@ -19,16 +27,62 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from yaml.composer import ComposerError
 from yaml.constructor import ConstructorError
-from yaml.nodes import MappingNode
+from yaml.events import AliasEvent
+from yaml.nodes import CollectionNode, MappingNode, Node
 
 from gateway.errors import ConfigError
+from gateway.files.bounded import YAML_MAX_BYTES, read_bounded
 
 _MERGE_TAG = "tag:yaml.org,2002:merge"
+#: the most aliases (``*name``) one file may use
+MAX_ALIASES = 1000
+#: the deepest nesting of mappings and lists
+MAX_DEPTH = 64
+#: the most nodes of a document with its aliases expanded
+MAX_NODES = 1_000_000
 
 
 class UniqueKeyLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that refuses a key given twice in the same mapping."""
+    """``yaml.SafeLoader`` that refuses a key given twice in the same mapping, and a
+    document beyond :data:`MAX_ALIASES`, :data:`MAX_DEPTH` or :data:`MAX_NODES`."""
+
+    _aliases = 0
+    _depth = 0
+
+    def compose_node(self, parent: Node | None, index: Any) -> Node | None:
+        if self.check_event(AliasEvent):
+            self._aliases += 1
+            if self._aliases > MAX_ALIASES:
+                raise ComposerError(
+                    None, None, f"more than {MAX_ALIASES} aliases", self.peek_event().start_mark
+                )
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                raise ComposerError(
+                    None,
+                    None,
+                    f"nested more than {MAX_DEPTH} levels deep",
+                    self.peek_event().start_mark,
+                )
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def get_single_node(self) -> Node | None:
+        node = super().get_single_node()
+        if node is not None:
+            expanded = _expanded_size(node, MAX_NODES)
+            if expanded > MAX_NODES:
+                raise ComposerError(
+                    None,
+                    None,
+                    f"more than {MAX_NODES:,} values with its aliases expanded (an alias bomb?)",
+                    None,
+                )
+        return node
 
     def construct_mapping(self, node: MappingNode, deep: bool = False) -> dict[Any, Any]:
         if isinstance(node, MappingNode):
@@ -54,6 +108,33 @@ class UniqueKeyLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
+def _expanded_size(root: Node, limit: int) -> int:
+    """The nodes of ``root`` with every alias expanded (an alias counts its whole node
+    again), counted once per distinct node, stopping early past ``limit``."""
+    size: dict[int, int] = {}
+    stack: list[tuple[Node, bool]] = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        key = id(node)
+        if not isinstance(node, CollectionNode):
+            size[key] = 1
+            continue
+        children = [n for pair in node.value for n in pair] if isinstance(
+            node, MappingNode) else list(node.value)  # fmt: skip
+        if done:
+            total = 1 + sum(size.get(id(c), 1) for c in children)  # in progress: a cycle
+            size[key] = total
+            if total > limit:
+                return total
+            continue
+        if key in size:
+            continue
+        size[key] = 1  # a recursive alias back to it counts once
+        stack.append((node, True))
+        stack.extend((c, False) for c in children if id(c) not in size)
+    return size[id(root)]
+
+
 def _written(node: Any, key: Any) -> str:
     """A key as its author wrote it (``true`` and ``1`` are one key once constructed)."""
     value = getattr(node, "value", None)
@@ -63,10 +144,7 @@ def _written(node: Any, key: Any) -> str:
 def read_yaml(path: str | Path, error: type[ConfigError] = ConfigError) -> Any:
     """Parse a YAML file; a missing file or a syntax error names the file and the line."""
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise error(f"{p}: cannot read: {exc.strerror or exc}") from exc
+    data = read_bounded(p, YAML_MAX_BYTES, error, "YAML file")
     return parse_yaml(decode_utf8(data, str(p), error), str(p), error)
 
 

@@ -36,7 +36,13 @@ from typing import Any
 from gateway.errors import InputError
 from gateway.files.csvio import OUTPUT_HEADER, RowFormatter
 from gateway.files.logs import LogSet
-from gateway.files.logs.write import WRITE_FORMATS, LogWriter, atomic_output
+from gateway.files.logs.write import (
+    WRITE_FORMATS,
+    LogWriter,
+    atomic_output,
+    output_dir,
+    refuse_inputs,
+)
 from gateway.files.record import utc_now
 
 #: how many frames between two updates of the progress bar
@@ -174,10 +180,7 @@ def replay(
     from gateway.core.stepper import Stepper
 
     config, pipeline, settings = gateway.config, gateway.pipeline, gateway.settings
-    out = Path(outdir)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(outdir)
     first_fmt = logs.sources[0].format
     fmt = fmt or (first_fmt if first_fmt in WRITE_FORMATS else "log")
     stem = output_stem(log_names)
@@ -188,6 +191,8 @@ def replay(
         "summary": out / f"{stem}.summary.json",
         **{f"csv:{n}": out / f"{stem}.{n}.csv" for n in names},
     }
+    record_file = getattr(record, "path", None)
+    refuse_inputs(paths.values(), [*log_names, *config.files, record_file])
     origin = logs.origin
     period = settings.period_s
     summary = ReplaySummary(

@@ -93,6 +93,13 @@ class GatewayConfig:
         return 1.0 / self.rate_hz
 
     @property
+    def files(self) -> tuple[Path, ...]:
+        """Every file this config was read from: itself, its DBC and parameter files (the
+        inputs no output may overwrite)."""
+        params = [Path(v.params_source) for v in self.variables]  # inline: no such file
+        return (Path(self.source), *self.dbc_files, *params)
+
+    @property
     def status_messages(self) -> tuple[StatusConfig, ...]:
         """The status messages, in the config's order: the heartbeat, then the health frame."""
         return tuple(st for st in (self.status, self.health) if st is not None)

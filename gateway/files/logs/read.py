@@ -60,6 +60,7 @@ from typing import Any
 import can
 
 from gateway.errors import InputError
+from gateway.files.bounded import check_regular
 from gateway.files.logs import blf as _blf
 
 #: suffix -> format name (the names ``--format`` uses)
@@ -295,8 +296,7 @@ class LogSource:
     ) -> None:
         self.path = Path(path)
         self.format = log_format(self.path)
-        if not self.path.is_file():
-            raise InputError(f"{self.path}: no such log file")
+        check_regular(self.path, InputError, "log file")  # not /dev/zero, a FIFO ...
         self.channel = None if channel is None else str(channel)
         self.start = start
         self.stop = stop

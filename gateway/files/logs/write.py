@@ -6,7 +6,12 @@ it is written to a temporary file in the target's directory and renamed over the
 target only when it is complete. An error (or Ctrl-C) on the way removes the
 temporary file and leaves any existing target as it was. The new file gets the mode
 of the file it replaces, or for a new file the mode a plain ``open`` would give it
-(0666 less the umask), never ``mkstemp``'s 0600.
+(0666 less the umask), never ``mkstemp``'s 0600. A target that exists and is not a
+regular file (``/dev/full``, a FIFO) is refused: the rename would replace the device.
+
+No command may write over a file it reads: :func:`refuse_inputs` compares every
+output path with every input by device and inode (after symlinks, so a symlink or a
+hard link to the recording is the recording) before anything is written.
 
 :class:`LogWriter` writes CAN frames as BLF, ASC or candump through python-can's
 writers, byte-identical from run to run: the ASC ``date`` line is the first
@@ -22,7 +27,7 @@ import os
 import stat
 import struct
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from datetime import datetime
 from pathlib import Path
 from typing import IO, Any
@@ -43,11 +48,69 @@ def _new_file_mode() -> int:
 
 
 def check_target(path: str | Path) -> Path:
-    """The target as a Path, refused at once when it cannot be a file (a directory)."""
+    """The target as a Path, refused at once when it cannot be a file (a directory, a
+    device, a FIFO)."""
     target = Path(path)
-    if target.is_dir():
+    try:
+        st = target.stat()
+    except OSError:
+        return target  # nothing there (or unreachable): atomic_output says why it fails
+    if stat.S_ISDIR(st.st_mode):
         raise InputError(f"{target}: is a directory, expected a file name")
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError(
+            f"{target}: is not a regular file (a device, FIFO or socket): give a file name"
+        )
     return target
+
+
+def output_dir(path: str | Path) -> Path:
+    """The output directory ``path``, created when missing; a one-line error when it
+    cannot be (a file in the way, no permission)."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(
+            f"{out}: cannot create the output directory: {exc.strerror or exc}"
+            + (f" ({exc.filename})" if exc.filename and str(exc.filename) != str(out) else "")
+        ) from None
+    return out
+
+
+def _identity(path: str | Path) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return None
+    return st.st_dev, st.st_ino
+
+
+def refuse_inputs(outputs: Iterable[str | Path], inputs: Iterable[str | Path | None]) -> None:
+    """Raise :class:`InputError` when an output would be written over an input.
+
+    Files are compared by device and inode, so ``-o .`` beside the recording, a
+    symlink to it and a hard link of it are all caught; outputs that do not exist yet
+    cannot be inputs. The error names both paths.
+    """
+    seen: dict[tuple[int, int], str] = {}
+    for p in inputs:
+        if p is None:
+            continue
+        key = _identity(p)
+        if key is not None:
+            seen.setdefault(key, str(p))
+    for out in outputs:
+        key = _identity(out)
+        hit = None if key is None else seen.get(key)
+        if hit is not None:
+            same = "" if os.path.abspath(out) == os.path.abspath(hit) else " (the same file)"
+            raise InputError(
+                f"output {out} is the input {hit}{same}: it would be overwritten; nothing "
+                "written (choose another output)"
+            )
 
 
 @contextlib.contextmanager

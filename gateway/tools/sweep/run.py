@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from gateway.errors import ConfigError, InputError, QuadvoteError
-from gateway.files.logs.write import atomic_output
+from gateway.files.logs.write import atomic_output, output_dir, refuse_inputs
 from gateway.tools.sweep import report
 from gateway.tools.sweep.engine import (
     BLOCK,
@@ -46,6 +46,9 @@ from gateway.tools.sweep.engine import (
 )
 from gateway.tools.sweep.grid import Grid, load_grid
 from gateway.tools.sweep.score import Scoring
+
+#: the files a sweep writes into OUTDIR: ``sweep`` and these
+OUTPUT_SUFFIXES = (".csv", ".logs.csv", ".detections.csv", ".summary.json", ".png")
 
 
 @dataclass
@@ -165,10 +168,13 @@ def sweep(
     paths = [str(Path(p).resolve()) for p in logs]
     if not paths:
         raise InputError("no log files given")
-    out = Path(outdir)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(outdir)
+    from gateway.tools.simulate import truth_paths
+
+    refuse_inputs(
+        [out / f"sweep{suffix}" for suffix in OUTPUT_SUFFIXES],
+        [*paths, *(t for p in paths for t in truth_paths(p)), *gw.config.files, g.source],
+    )
     per_lane = bytes_per_lane(checked.window_cycles)
 
     with contextlib.ExitStack() as stack:
