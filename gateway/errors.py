@@ -53,3 +53,12 @@ class LocalResetError(QuadvoteError):
 
 class FleetError(QuadvoteError):
     """A Dask cluster for a sweep cannot be used (the extra missing, unreachable, mismatched)."""
+
+
+def printable(text: str) -> str:
+    """``text`` with every character that is not printable escaped as Python writes it
+    (``\\x1b``, ``\\n``, ``\\u200b``): an error line is one line, and a control byte in a
+    file name or a value must not drive the terminal it is printed on."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)

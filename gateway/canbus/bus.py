@@ -41,20 +41,29 @@ one line, for socketcan including the commands that create ``vcan0``.
 
 from __future__ import annotations
 
+import ast
+import difflib
 import errno
 import fcntl
+import functools
+import inspect
 import logging
 import math
 import select
 import socket
 import struct
+import textwrap
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import can
+from can import typechecking
+from can.interface import _get_class_for_interface
+from can.interfaces import VALID_INTERFACES
 from can.typechecking import CanFilter
+from can.util import _create_bus_config
 
 from gateway.canbus.clock import MONOTONIC, Clock
 from gateway.errors import BusError
@@ -160,9 +169,77 @@ def _describe(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
+#: can.Bus arguments python-can itself reads, whatever the interface (its config keys
+#: and the bit timing it builds from them)
+_GENERIC_OPTIONS = frozenset(
+    {"interface", "channel", "bitrate", "data_bitrate", "fd", "timing", "state", "port"}
+    | set(typechecking.BitTimingDict.__annotations__)
+    | set(typechecking.BitTimingFdDict.__annotations__)
+)
+
+
+@functools.cache
+def _interface_options(interface: str) -> frozenset[str] | str:
+    """The options python-can's ``interface`` reads (the parameters of its bus class and
+    of the classes it derives from, and the keys its ``__init__`` looks up in
+    ``**kwargs``), or why the interface cannot be had here."""
+    try:
+        cls = _get_class_for_interface(interface)
+    except Exception as exc:  # a missing driver module: as can.Bus would say
+        return _describe(exc)
+    names = set(_GENERIC_OPTIONS)
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None or klass is object:
+            continue
+        try:
+            names.update(inspect.signature(init).parameters)
+            tree = ast.parse(textwrap.dedent(inspect.getsource(init)))
+        except (TypeError, ValueError, OSError, SyntaxError):
+            continue
+        names.update(
+            n.value
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Constant) and isinstance(n.value, str)
+        )
+    names -= {"self", "args", "kwargs"}
+    return frozenset(names)
+
+
+def check_bus(config: BusConfig) -> None:
+    """What opening the ``bus`` section would refuse, found without opening it (for
+    ``check-config`` and before every open): an interface python-can does not know or
+    cannot load here, an option its bus class does not read (python-can passes
+    it on and the class ignores it: a typo would go unnoticed), an option python-can
+    cannot convert (``port``, ``state``). A one-line :class:`BusError` naming the key."""
+    interface = config.interface
+    if interface not in VALID_INTERFACES:
+        close = difflib.get_close_matches(interface, sorted(VALID_INTERFACES), n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise BusError(
+            f"bus.interface: unknown python-can interface {interface!r} ({hint}interfaces: "
+            f"{', '.join(sorted(VALID_INTERFACES))})"
+        )
+    known = _interface_options(interface)
+    if isinstance(known, str):
+        raise BusError(f"bus.interface: {interface}: cannot be loaded here: {known}")
+    for key in config.options:
+        if key not in known:
+            close = difflib.get_close_matches(key, sorted(known), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise BusError(
+                f"bus.options.{key}: not an option of python-can's {interface} interface{hint}"
+            )
+    try:
+        _create_bus_config(bus_kwargs(config))
+    except (ValueError, TypeError, can.CanError) as exc:
+        raise BusError(f"bus.options: {interface}: {_describe(exc)}") from None
+
+
 def open_bus(config: BusConfig, can_filters: Sequence[CanFilter] | None = None) -> can.BusABC:
     """Open the python-can bus of a config's ``bus`` section or raise a one-line
-    :class:`BusError`."""
+    :class:`BusError` (:func:`check_bus` first)."""
+    check_bus(config)
     kwargs = bus_kwargs(config, can_filters)
     interface, channel = config.interface, config.channel
     try:

@@ -69,7 +69,7 @@ def _strict_hint(reason: str) -> str:
 def load_dbc(path: str | Path, strict: bool = True) -> Database:
     """Load one DBC (or another cantools format); errors name the file and the reason."""
     p = Path(path)
-    check_regular(p, DbcError, "DBC file", limit=DBC_MAX_BYTES)  # not /dev/zero, a FIFO ...
+    check_regular(p, DbcError, "DBC file", DBC_MAX_BYTES, missing=True)  # not /dev/zero, a FIFO ...
     fmt = "dbc" if p.suffix.lower() == ".dbc" else None
     # cantools logs overwritten duplicate ids as a warning; we report them ourselves
     log = logging.getLogger("cantools")

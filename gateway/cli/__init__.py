@@ -5,19 +5,24 @@ and ``run(args) -> int``, and imports its heavy dependencies inside ``run`` so
 that ``quadvote --help`` stays fast. Any :class:`QuadvoteError` becomes
 ``error: <message>`` on stderr and exit status 2 (1 for a failed run); a
 traceback is printed only under ``--debug``, which may come before or after
-the subcommand.
+the subcommand. SIGTERM ends a command as Ctrl-C does, with the same clean-up
+(``error: terminated``, exit status 143). Characters that are not printable (a
+control byte in a file name or a key) are shown escaped (``\\x1b``), never raw.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import signal
 import sys
+import threading
 import traceback
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 from gateway import __version__
-from gateway.errors import QuadvoteError
+from gateway.errors import QuadvoteError, printable
 
 DEBUG_HELP = "show a traceback on errors, log at debug level"
 
@@ -58,16 +63,44 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, as Ctrl-C raises KeyboardInterrupt: every
+    ``finally`` and every half-written output's clean-up runs for both (a replay or a
+    sweep killed leaves no hidden ``.tmp`` file, no ``.sweep-parts.*`` directory)."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises :class:`Terminated` while a subcommand runs (a command that
+    handles it itself, ``run``, ``play``, installs its own handler over this one)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        with _sigterm_as_interrupt():
+            return int(args._run(args) or 0)
     except QuadvoteError as exc:
         if args.debug:
             traceback.print_exc()
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {printable(str(exc))}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("error: terminated", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130

@@ -16,7 +16,7 @@ import dataclasses
 import sys
 from typing import Any
 
-from gateway.errors import ConfigError
+from gateway.errors import ConfigError, printable
 
 HELP = "validate a gateway config (and its DBC files): messages, signals, scales, ids, rates"
 
@@ -66,6 +66,25 @@ def _check_params(path: str) -> int:
     return 0
 
 
+def _run_problems(config: Any) -> list[str]:
+    """What ``quadvote run`` would refuse beyond the DBC: the bus section (interface,
+    options) and the record path; found without opening the bus or creating the record."""
+    from gateway.canbus.bus import check_bus
+    from gateway.errors import BusError
+    from gateway.files.record import record_path, writer_problem
+
+    out = []
+    try:
+        check_bus(config.bus)
+    except BusError as exc:
+        out.append(str(exc))
+    path = record_path(config)
+    problem = None if path is None else writer_problem(path)
+    if problem is not None:
+        out.append(f"record: {path}: cannot open the record for writing: {problem}")
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     from gateway.canbus.check import check, describe_lanes
     from gateway.canbus.dbc import format_id, load_config_dbc
@@ -84,12 +103,15 @@ def run(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     db = load_config_dbc(config)
     report = check(config, db)
+    others = [f"{config.source}: {p}" for p in _run_problems(config)]
     for p in report.errors:
-        print(f"error: {report.line(p)}", file=sys.stderr)
+        print(f"error: {printable(report.line(p))}", file=sys.stderr)
+    for line in others:
+        print(f"error: {printable(line)}", file=sys.stderr)
     for p in report.warnings:
-        print(f"warning: {report.line(p)}", file=sys.stderr)
-    if report.errors:
-        n = len(report.errors)
+        print(f"warning: {printable(report.line(p))}", file=sys.stderr)
+    if report.errors or others:
+        n = len(report.errors) + len(others)
         print(f"error: {config.source}: {n} error{'s' * (n != 1)}", file=sys.stderr)
         return 2
     if args.verbose:

@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
 
     from gateway.daemon.builder import load
     from gateway.files.logs import read_logs
-    from gateway.tools.replay import output_stem, replay
+    from gateway.tools.replay import _utc, output_stem, replay
 
     gateway = load(args.config, mode=args.mode)
     logs = read_logs(args.logs, channel=args.channel, start=args.start, stop=args.stop)
@@ -69,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
 
         # the clock of the log's times: a dated log's events get the log's time as wall time
         record = Record(args.record, instance_name(gateway.config), clock=time.time)
-    dated = logs.origin >= 631152000  # after 1990: seconds since 1970, not a log of offsets
+    # after 1990 (and before the year 10000): seconds since 1970, not a log of offsets
+    dated = _utc(logs.origin) is not None
     try:
         if record is not None:
             record.log(

@@ -126,6 +126,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {reason if reason.startswith(log) else f'{log}: {reason}'}",
               file=sys.stderr)  # fmt: skip
 
+    workers = args.workers
+    if workers is not None:
+        from gateway.tools.sweep.fleet import capped_workers
+
+        workers, capped = capped_workers(workers)
+        if capped:
+            print(f"warning: {capped}", file=sys.stderr)  # now, not after the sweep
     result = sweep(
         args.config,
         args.logs,
@@ -139,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         scoring=Scoring(window_s=args.window, disturbances=disturbances),
         weights=dict(args.weight),
         block=args.block,
-        workers=args.workers,
+        workers=workers,
         scheduler=args.scheduler,
         progress=args.progress,
         plot=plot,

@@ -18,6 +18,8 @@ from gateway.errors import QuadvoteError
 
 #: the largest YAML file read (config, parameters, scenario, grid): configs are kilobytes
 YAML_MAX_BYTES = 4 << 20
+#: the largest table read whole (a scenario's CSV signal)
+TABLE_MAX_BYTES = 256 << 20
 #: the largest DBC file read: a whole aircraft's database is a few megabytes
 DBC_MAX_BYTES = 64 << 20
 
@@ -34,14 +36,19 @@ def _kind(mode: int) -> str:
     return "not a regular file"
 
 
-def open_regular(path: str | Path, error: type[QuadvoteError], what: str = "file") -> IO[bytes]:
-    """``path`` opened for reading in binary, or ``error``: missing, unreadable, or not a
-    regular file (a FIFO is opened without blocking, then refused)."""
+def open_regular(
+    path: str | Path, error: type[QuadvoteError], what: str = "file", *, missing: bool = False
+) -> IO[bytes]:
+    """``path`` opened for reading in binary, or ``error``: missing (``missing``: said as
+    "no such WHAT"), unreadable, or not a regular file (a FIFO is opened without
+    blocking, then refused)."""
     p = Path(path)
     try:
         fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    except FileNotFoundError:
-        raise error(f"{p}: no such {what}") from None
+    except FileNotFoundError as exc:
+        if missing:
+            raise error(f"{p}: no such {what}") from None
+        raise error(f"{p}: cannot read: {exc.strerror}") from None
     except IsADirectoryError:
         raise error(f"{p}: is a directory, expected a {what}") from None
     except OSError as exc:
@@ -50,8 +57,8 @@ def open_regular(path: str | Path, error: type[QuadvoteError], what: str = "file
         mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(mode):
             kind = _kind(mode)
-            raise error(f"{p}: is {kind}, expected a {what}" if kind.startswith("a ")
-                        else f"{p}: {kind}, expected a {what}")  # fmt: skip
+            shown = f"is {kind}" if kind.startswith("a ") else kind
+            raise error(f"{p}: {shown}, expected a {what}")
         os.set_blocking(fd, True)
         return os.fdopen(fd, "rb")
     except BaseException:
@@ -68,10 +75,12 @@ def check_regular(
     error: type[QuadvoteError],
     what: str = "file",
     limit: int | None = None,
+    *,
+    missing: bool = False,
 ) -> None:
     """Refuse ``path`` as :func:`open_regular` would (and when larger than ``limit``
     bytes), without keeping it open: for files a library opens itself."""
-    with open_regular(path, error, what) as f:
+    with open_regular(path, error, what, missing=missing) as f:
         size = os.fstat(f.fileno()).st_size
     if limit is not None and size > limit:
         raise error(_too_large(path, size, limit, what))

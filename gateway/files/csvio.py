@@ -50,10 +50,18 @@ OUTPUT_HEADER = ",".join(OUTPUT_COLUMNS) + "\n"
 GAP_PERIODS = 1.5
 
 
-def _number(cell: str, column: str, where: str) -> float:
+def csv_number(cell: str) -> float:
+    """A CSV cell as a number, as ``float`` reads it but for one thing: ``1_0`` is not
+    10 (Python's digit grouping; no CSV writer means that). ValueError if not one."""
     text = cell.strip()
+    if "_" in text:
+        raise ValueError(f"not a number: {cell!r}")
+    return float(text)
+
+
+def _number(cell: str, column: str, where: str) -> float:
     try:
-        return float(text)
+        return csv_number(cell)
     except ValueError:
         raise InputError(f"{where}: column {column!r}: not a number: {cell!r}") from None
 

@@ -216,6 +216,8 @@ def permission_problem(path: Path, write: bool) -> str | None:
         pst = os.stat(parent)
     except FileNotFoundError:
         return None  # nothing there yet: a writer creates it, a reader says "no such record"
+    except NotADirectoryError:
+        return f"its directory {parent} cannot be: a file is in its path"
     except PermissionError:
         return f"{me} cannot reach its directory {parent}"
     if not os.access(parent, os.X_OK):
@@ -237,6 +239,27 @@ def permission_problem(path: Path, write: bool) -> str | None:
             f"{me} cannot create files in its directory {parent} ({owner_text(pst)}); "
             "SQLite keeps its -wal and -shm files there"
         )
+    return None
+
+
+def writer_problem(path: Path) -> str | None:
+    """What would keep a writer from opening (or creating) the record at ``path``, found
+    without creating anything (``check-config``); None when nothing is seen."""
+    if path.is_dir():
+        return "is a directory"
+    if path.exists() and not path.is_file():
+        return "is not a regular file (a device, FIFO or socket)"
+    problem = permission_problem(path, write=True)
+    if problem is not None:
+        return problem
+    existing = path.parent
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent  # the directories a writer would create start here
+    if existing != path.parent:
+        if not existing.is_dir():
+            return f"cannot create its directory: {existing} is not a directory"
+        if not os.access(existing, os.W_OK | os.X_OK):
+            return f"{user_text()} cannot create its directory in {existing}"
     return None
 
 

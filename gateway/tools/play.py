@@ -34,6 +34,8 @@ from gateway.canbus.bus import GatewayBus
 
 #: a frame later than this after its deadline counts as late (s)
 LATE_S = 0.001
+#: the longest single sleep while waiting for a frame's time: how soon a stop is seen (s)
+WAKE_S = 0.1
 
 
 @dataclass
@@ -93,12 +95,19 @@ class Pacer:
         self._last_t = t
         return self.wall0 + (t - self.t0 - self.skipped) / self.speed
 
-    def wait(self, t: float) -> float:
-        """Sleep until log time ``t`` is due; returns how late the wake-up was (s, >= 0)."""
+    def wait(self, t: float, stopped: Callable[[], bool] | None = None) -> float:
+        """Sleep until log time ``t`` is due; returns how late the wake-up was (s, >= 0).
+
+        The sleep is cut in slices of at most :data:`WAKE_S`, and ends early once
+        ``stopped()`` is true: a pause of an hour in the log, or ``--speed 1e-9``, still
+        stops within a slice of Ctrl-C or SIGTERM. The deadline stays the same, so
+        slicing adds no drift."""
         due = self.deadline(t)
         now = self.clock()
-        if due > now:
-            self.sleep(due - now)
+        while due > now:
+            if stopped is not None and stopped():
+                return 0.0
+            self.sleep(min(due - now, WAKE_S))
             now = self.clock()
         return max(0.0, now - due)
 
@@ -160,6 +169,9 @@ class Player:
     def request_stop(self) -> None:
         self._stop = True
 
+    def _stopped(self) -> bool:
+        return self._stop
+
     def play(self, frames: Iterable[tuple[can.Message, float, int]]) -> PlayStats:
         st = self.stats
         bus = self.bus
@@ -174,7 +186,9 @@ class Player:
             if msg.is_error_frame:
                 st.error_frames += 1
                 continue
-            late = self.pacer.wait(t)
+            late = self.pacer.wait(t, self._stopped)
+            if self._stop:
+                break
             if late > LATE_S:
                 st.late += 1
                 st.max_late_s = max(st.max_late_s, late)

@@ -128,9 +128,14 @@ def output_stem(logs: Sequence[str | Path]) -> str:
 
 
 def _utc(t: float) -> str | None:
-    if t < 631152000:  # before 1990: a log of relative times, not a date
+    """The log time ``t`` as a UTC date, None when it is not one: before 1990 (a log of
+    relative times) or beyond what a date can be (year 9999: a corrupt time stamp)."""
+    if not t >= 631152000:
         return None
-    return datetime.fromtimestamp(t, timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+    try:
+        return datetime.fromtimestamp(t, timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+    except (ValueError, OverflowError, OSError):
+        return None
 
 
 class _Progress:

@@ -16,6 +16,7 @@ No I/O, no clock: the caller supplies one sample per signal per cycle.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
@@ -169,6 +170,34 @@ class _Coefficients:
         self.fade_step = _param([s if np.isfinite(s) else 0.0 for s in steps], float)
 
 
+def lane_bytes(p: Params) -> int:
+    """A lane's memory, about: its per-signal state, its two windows' rings, one step's
+    temporaries and its coefficients (bytes)."""
+    rings = 4 * (p.flagged.window_cycles + p.derived.osc_window_cycles)
+    return 8 * 4 * 24 + rings + 8 * 4 * 64 + 8 * 32
+
+
+def _physical_memory() -> int | None:
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return None
+
+
+def _check_memory(lanes: int, p: Params) -> None:
+    """Refuse at once a bank larger than this machine's memory: building it would
+    end in the kernel's OOM killer, not in an error."""
+    total = _physical_memory()
+    if not isinstance(lanes, int) or total is None:
+        return  # the lane count's own checks below say what is wrong with it
+    need = lanes * lane_bytes(p)
+    if need > total:
+        raise MemoryError(
+            f"VoterBank: {lanes:,} lanes need about {need / 2**30:,.1f} GiB, more than the "
+            f"{total / 2**30:,.1f} GiB of memory of this machine"
+        )
+
+
 _F64 = np.dtype(np.float64)
 _BOOL = np.dtype(np.bool_)
 
@@ -217,6 +246,7 @@ class VoterBank:
     def __init__(self, params: Params | Sequence[Params], lanes: int | None = None) -> None:
         if isinstance(params, Params):
             n = 1 if lanes is None else lanes
+            _check_memory(n, params)
             plist = (params,) * n
         else:
             plist = tuple(params)

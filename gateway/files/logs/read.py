@@ -135,6 +135,8 @@ class LogReport:
     longest_gap_s: float = 0.0
     longest_gap_at: float | None = None  # log time of the frame after the gap
     truncated: str | None = None  # where the file stopped early
+    no_time: int = 0  # frames stamped nan or inf: left out
+    first_no_time: str | None = None  # where the first is (file:line, or after frame N)
     skipped_lines: int = 0  # lines python-can's reader skipped with a message
     skipped_example: str | None = None
     skipped_objects: dict[str, int] = field(default_factory=dict)  # BLF bus events dropped
@@ -153,6 +155,11 @@ class LogReport:
                 f"{self.path}: {self.backwards} frames stamped earlier than the frame before "
                 f"them (first: frame {self.first_backwards}, largest step back "
                 f"{self.max_backwards_s * 1e6:.0f} us): taken at the previous frame's time"
+            )
+        if self.no_time:
+            out.append(
+                f"{self.first_no_time}: {self.no_time} frame{'s' if self.no_time != 1 else ''} "
+                "stamped nan or inf (not a time), the first here: left out"
             )
         if self.skipped_lines:
             out.append(
@@ -296,7 +303,7 @@ class LogSource:
     ) -> None:
         self.path = Path(path)
         self.format = log_format(self.path)
-        check_regular(self.path, InputError, "log file")  # not /dev/zero, a FIFO ...
+        check_regular(self.path, InputError, "log file", missing=True)  # not /dev/zero, a FIFO ...
         self.channel = None if channel is None else str(channel)
         self.start = start
         self.stop = stop
@@ -308,8 +315,9 @@ class LogSource:
         try:
             with _capture_skips():
                 for msg in reader:
-                    if self.channel is None or (
-                        channel_name(msg.channel, self.format) == self.channel
+                    if math.isfinite(msg.timestamp) and (
+                        self.channel is None
+                        or channel_name(msg.channel, self.format) == self.channel
                     ):
                         return float(msg.timestamp)
         except Exception:  # the full read reports it, with the line
@@ -340,6 +348,11 @@ class LogSource:
                         other += 1
                         continue
                     t = msg.timestamp
+                    if not math.isfinite(t):  # '(nan)' in a candump line: no time to put it at
+                        rep.no_time += 1
+                        if rep.first_no_time is None:
+                            rep.first_no_time = self._where(lines, seen)
+                        continue
                     if t < prev:
                         t = self._backwards(t, prev, seen)
                     if not (start <= t < stop):

@@ -149,6 +149,16 @@ def write_text(path: str | Path, text: str) -> None:
         f.write(text)
 
 
+def _datable(t: float) -> bool:
+    """Can log time ``t`` be written as a date (BLF and ASC headers hold one)?"""
+    try:
+        datetime.fromtimestamp(t)
+        datetime.fromtimestamp(t + 86400)  # and the rest of a day of frames after it
+    except (ValueError, OverflowError, OSError):
+        return False
+    return True
+
+
 class _ASCWriter(can.ASCWriter):
     """python-can's ASC writer with a reproducible, correctly padded ``date`` line."""
 
@@ -241,6 +251,11 @@ class LogWriter:
         if fmt not in WRITE_FORMATS:
             raise InputError(f"--format: must be one of {', '.join(WRITE_FORMATS)} (got {fmt!r})")
         self.path = check_target(path)
+        if fmt != "log" and not _datable(start):
+            raise InputError(
+                f"{self.path}: {fmt.upper()} logs date their frames, and {start:.6g} s after "
+                "1970 is no date (a corrupt time stamp?): write it with --format log"
+            )
         self.fmt = fmt
         self.start = start
         self.frames = 0

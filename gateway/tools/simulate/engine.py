@@ -29,6 +29,7 @@ cycle in config order (variable, then the sensor messages of lanes 1..4).
 from __future__ import annotations
 
 import heapq
+import io
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -38,6 +39,7 @@ import can
 import numpy as np
 
 from gateway.errors import ConfigError, InputError
+from gateway.files.csvio import csv_number
 from gateway.tools.simulate.spec import (
     E2E_FAULTS,
     FRAME_FAULTS,
@@ -81,10 +83,12 @@ class _Csv:
         key = (str(path), sig.args["time_column"], sig.args["column"])
         if key in cls.cache:
             return cls.cache[key]
+        from gateway.files.bounded import TABLE_MAX_BYTES, read_bounded
+
+        data = read_bounded(path, TABLE_MAX_BYTES, ConfigError, "CSV file")
         try:
-            with open(path, encoding="utf-8-sig", newline="") as f:
-                rows = list(csv.reader(f))
-        except (OSError, UnicodeDecodeError) as exc:
+            rows = list(csv.reader(io.StringIO(data.decode("utf-8-sig"), newline="")))
+        except UnicodeDecodeError as exc:
             raise ConfigError(f"{spec.source}: {sig.key}.file: cannot read {path}: {exc}") from None
         if not rows:
             raise ConfigError(f"{spec.source}: {sig.key}.file: {path} is empty")
@@ -101,8 +105,8 @@ class _Csv:
             if not row:
                 continue
             try:
-                ts.append(float(row[it]))
-                vs.append(float(row[iv]))
+                ts.append(csv_number(row[it]))
+                vs.append(csv_number(row[iv]))
             except (ValueError, IndexError):
                 raise ConfigError(f"{path}:{n}: not a number in {sig.args['column']!r}") from None
         t, v = np.array(ts), np.array(vs)

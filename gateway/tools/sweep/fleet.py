@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -39,6 +40,29 @@ def _distributed() -> Any:
 
 def _worker_version() -> str:
     return __version__
+
+
+def usable_cores() -> int:
+    """The CPUs this process may run on (its affinity), which a LocalCluster's workers share."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def capped_workers(workers: int) -> tuple[int, str | None]:
+    """``--workers N`` held to the usable cores: (workers, the warning when capped).
+
+    More processes than cores only share them: each step of each unit runs slower,
+    every process holds its own copy of the config and the decoded log, and 500
+    processes on 2 cores ran the load to 30 with no result in 180 s."""
+    cores = usable_cores()
+    if workers <= cores:
+        return workers, None
+    return cores, (
+        f"--workers {workers}: this machine gives this process {cores} CPU"
+        f"{'s' if cores != 1 else ''}; running {cores} worker{'s' if cores != 1 else ''}"
+    )
 
 
 @contextlib.contextmanager
@@ -66,6 +90,11 @@ def cluster(workers: int | None = None, scheduler: str | None = None) -> Iterato
             client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:
             raise FleetError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+        except (ValueError, TypeError) as exc:  # Dask's parse of the address
+            raise FleetError(
+                f"--scheduler {address!r}: not a Dask scheduler address ({exc}); give "
+                "tcp://HOST:PORT (the address dask scheduler prints)"
+            ) from None
         with client:
             if local is not None:
                 client.wait_for_workers(workers, timeout=CONNECT_TIMEOUT_S)
@@ -149,4 +178,13 @@ def run_dask(
         future.release()
 
 
-__all__ = ["EXTRA", "check_workers", "cluster", "run_dask", "worker_memory", "worker_threads"]
+__all__ = [
+    "EXTRA",
+    "capped_workers",
+    "check_workers",
+    "cluster",
+    "run_dask",
+    "usable_cores",
+    "worker_memory",
+    "worker_threads",
+]

@@ -176,6 +176,13 @@ def sweep(
         [*paths, *(t for p in paths for t in truth_paths(p)), *gw.config.files, g.source],
     )
     per_lane = bytes_per_lane(checked.window_cycles)
+    notes: list[str] = []
+    if workers is not None and scheduler is None:
+        from gateway.tools.sweep.fleet import capped_workers
+
+        workers, capped = capped_workers(workers)
+        if capped:
+            notes.append(capped)
 
     with contextlib.ExitStack() as stack:
         client = None
@@ -238,6 +245,7 @@ def sweep(
         ok = [i for i in range(len(paths)) if i not in failed and done.get(i, 0) == blocks]
         result = _finish(spec, base, paths, ok, failed, infos, parts, blocks, size, w, out,
                          baseline, plot, top)  # fmt: skip
+    result.warnings[:0] = notes
     result.lane_cycles = lane_cycles
     result.seconds = time.perf_counter() - began
     result.unit_seconds, result.unit_cpu_seconds = unit_s, unit_cpu_s

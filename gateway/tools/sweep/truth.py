@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from gateway.errors import InputError
+from gateway.files.csvio import csv_number
 from gateway.tools.simulate import TRUTH_COLUMNS, truth_paths
 
 
@@ -137,8 +138,8 @@ def _read_truth(path: Path, variable: str, rate: float, cycles: int) -> np.ndarr
                 if len(row) < 3 or row[1] != variable:
                     continue
                 try:
-                    k = round(float(row[0]) * rate)
-                    value = float(row[2])
+                    k = round(csv_number(row[0]) * rate)
+                    value = csv_number(row[2])
                 except ValueError:
                     raise InputError(f"{path}:{line}: not a number in t or truth") from None
                 if 0 <= k < cycles:

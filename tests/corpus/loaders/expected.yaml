@@ -25,7 +25,7 @@ config_huge_integer.yaml:
   error: 'config_huge_integer\.yaml: rate_hz: must be finite \(got 1000+\.\.\.\)$'
 config_deep_nesting.yaml:
   loader: config
-  error: 'config_deep_nesting\.yaml: invalid YAML: nested too deeply$'
+  error: 'config_deep_nesting\.yaml:2: invalid YAML: nested more than 64 levels deep$'
 params_latin1.yaml:
   loader: params
   error: 'params_latin1\.yaml:1: not UTF-8 text: byte 0xb0 at column \d+ \(offset \d+, invalid start byte\); save the file as UTF-8$'
