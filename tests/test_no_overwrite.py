@@ -11,19 +11,13 @@ from pathlib import Path
 
 import pytest
 from kit import BENCH_YAML, ROOT
-from kit.sims import simulate, write_grid
+from kit.sims import simulate, steady, write_grid
 
 from gateway.cli import main
 from gateway.errors import InputError
 from gateway.files.logs.write import refuse_inputs
 
-SHORT = """
-duration_s: 1
-variables:
-  AOA:
-    truth: {kind: constant, value: 3.0}
-    sensors: [{}, {}, {}, {}]
-"""
+SHORT = steady(1)
 
 
 @pytest.fixture

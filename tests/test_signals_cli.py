@@ -15,18 +15,12 @@ from pathlib import Path
 
 import pytest
 from kit import BENCH_YAML
-from kit.sims import simulate, write_grid
+from kit.sims import simulate, steady, write_grid
 
 from gateway.tools.play import WAKE_S, Pacer
 
 #: a scenario long enough that its replay and its sweep are still running when signalled
-LONG = """
-duration_s: 150
-variables:
-  AOA:
-    truth: {kind: constant, value: 3.0}
-    sensors: [{}, {}, {}, {}]
-"""
+LONG = steady(150)
 #: the longest any command may take to start, or to end once signalled (a loaded machine)
 WAIT_S = 60.0
 

@@ -8,7 +8,7 @@ status frames) and its private ``_fastpath``, ``dbcgen`` (the frames ``quadvote 
 defines) and ``dbctext`` (the DBC text they are written as), ``e2e`` (AUTOSAR E2E
 protection) and ``e2e_profile`` (where a message's E2E header sits).
 
-May import: the voter's role table, the config objects (``gateway.files``),
-``gateway.errors``, python-can and cantools. Never the core, the daemon, a tool or
-the CLI (tests/test_layers.py checks it).
+May import: the voter's role table, the config objects and the bounded reading of
+files (``gateway.files``), ``gateway.errors``, python-can and cantools. Never the
+core, the daemon, a tool or the CLI (tests/test_layers.py checks it).
 """

@@ -25,6 +25,14 @@ variables:
 """
 
 
+def steady(duration_s: float) -> str:
+    """A scenario of AOA's four sensors agreeing on a constant for ``duration_s``."""
+    return (
+        f"duration_s: {duration_s:g}\nvariables:\n  AOA:\n"
+        "    truth: {kind: constant, value: 3.0}\n    sensors: [{}, {}, {}, {}]\n"
+    )
+
+
 def simulate(
     directory: Path,
     name: str,
