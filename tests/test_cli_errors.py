@@ -131,13 +131,14 @@ def test_a_bank_larger_than_memory_fails_at_once() -> None:
     params = load_params(PARAMS)
     t0 = time.process_time()
     pattern = (
-        r"^VoterBank: 1,000,000,000 lanes need about [\d,.]+ GiB, more than the [\d,.]+ GiB "
-        r"of memory of this machine$"
+        r"^VoterBank: 1,000,000,000 lanes need about 3,6\d\d\.\d GiB, more than this machine "
+        r"can give$"
     )
     with pytest.raises(MemoryError, match=pattern):
         VoterBank(params, lanes=10**9)
     assert time.process_time() - t0 < 1.0  # nothing was allocated first
     assert VoterBank(params, lanes=1000).lanes == 1000
+    assert VoterBank(params, lanes=20_000).lanes == 20_000  # 75 MiB: asked of the kernel
 
 
 @pytest.mark.parametrize(

@@ -239,9 +239,12 @@ def check_bus(config: BusConfig) -> None:
 def open_bus(config: BusConfig, can_filters: Sequence[CanFilter] | None = None) -> can.BusABC:
     """Open the python-can bus of a config's ``bus`` section or raise a one-line
     :class:`BusError` (:func:`check_bus` first)."""
-    check_bus(config)
     kwargs = bus_kwargs(config, can_filters)
     interface, channel = config.interface, config.channel
+    try:
+        check_bus(config)
+    except BusError as exc:
+        raise BusError(f"cannot open {interface} channel {channel}: {exc}") from None
     try:
         return can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError, TypeError, ImportError) as exc:

@@ -16,7 +16,6 @@ No I/O, no clock: the caller supplies one sample per signal per cycle.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
@@ -172,30 +171,32 @@ class _Coefficients:
 
 def lane_bytes(p: Params) -> int:
     """A lane's memory, about: its per-signal state, its two windows' rings, one step's
-    temporaries and its coefficients (bytes)."""
+    temporaries, its coefficients and its entry in the parameter tuple (bytes)."""
     rings = 4 * (p.flagged.window_cycles + p.derived.osc_window_cycles)
-    return 8 * 4 * 24 + rings + 8 * 4 * 64 + 8 * 32
+    return 8 * 4 * 24 + rings + 8 * 4 * 64 + 8 * 33
 
 
-def _physical_memory() -> int | None:
-    try:
-        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
-        return None
+#: banks needing more than this are first asked of the kernel (bytes)
+_PROBE_BYTES = 1 << 26
 
 
 def _check_memory(lanes: int, p: Params) -> None:
-    """Refuse at once a bank larger than this machine's memory: building it would
-    end in the kernel's OOM killer, not in an error."""
-    total = _physical_memory()
-    if not isinstance(lanes, int) or total is None:
+    """Refuse at once a bank larger than this machine can hold: building it would end
+    in the kernel's OOM killer, not in an error. The kernel is asked for the whole
+    amount as one untouched reservation, which it refuses when it cannot give it."""
+    if not isinstance(lanes, int):
         return  # the lane count's own checks below say what is wrong with it
     need = lanes * lane_bytes(p)
-    if need > total:
+    if need <= _PROBE_BYTES:
+        return
+    try:
+        probe = np.empty(need, dtype=np.uint8)  # reserved, never written: costs nothing
+    except MemoryError:
         raise MemoryError(
-            f"VoterBank: {lanes:,} lanes need about {need / 2**30:,.1f} GiB, more than the "
-            f"{total / 2**30:,.1f} GiB of memory of this machine"
-        )
+            f"VoterBank: {lanes:,} lanes need about {need / 2**30:,.1f} GiB, more than this "
+            "machine can give"
+        ) from None
+    del probe
 
 
 _F64 = np.dtype(np.float64)
