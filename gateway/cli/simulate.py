@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
 
     from gateway.daemon.builder import load
     from gateway.errors import InputError
-    from gateway.files.logs.write import WRITE_FORMATS
+    from gateway.files.logs.write import WRITE_FORMATS, refuse_inputs
     from gateway.tools.simulate import Simulation, load_scenario, truth_paths, write_simulation
 
     fmt = args.format
@@ -53,12 +53,14 @@ def run(args: argparse.Namespace) -> int:
     from gateway.tools.progress import Progress
 
     sim = Simulation(load_scenario(args.scenario), config, db)
+    csv_path, json_path = truth_paths(args.output)
+    outputs = [args.output] if args.no_truth else [args.output, csv_path, json_path]
+    refuse_inputs(outputs, [args.scenario, *config.files])
     bar = Progress(args.progress, sim.n_cycles, unit=" cycles", desc="simulate")
     try:
         frames = write_simulation(sim, args.output, fmt, truth=not args.no_truth, progress=bar.to)
     finally:
         bar.close()
-    csv_path, json_path = truth_paths(args.output)
     print(
         f"{args.output}: {frames} frames, {sim.n_cycles} cycles at {sim.rate_hz:g} Hz"
         + ("" if args.no_truth else f"; ground truth in {csv_path} and {json_path}"),

@@ -48,7 +48,13 @@ import numpy as np
 from gateway.errors import InputError
 from gateway.files.csvio import OUTPUT_COLUMNS, REPLAY_INPUT_COLUMNS, InputFormatter, RowFormatter
 from gateway.files.logs import LogSet
-from gateway.files.logs.write import WRITE_FORMATS, LogWriter, atomic_output
+from gateway.files.logs.write import (
+    WRITE_FORMATS,
+    LogWriter,
+    atomic_output,
+    output_dir,
+    refuse_inputs,
+)
 from gateway.files.record import utc_now
 from gateway.tools.progress import Progress
 
@@ -189,9 +195,14 @@ def output_stem(logs: Sequence[str | Path]) -> str:
 
 
 def _utc(t: float) -> str | None:
-    if t < 631152000:  # before 1990: a log of relative times, not a date
+    """The log time ``t`` as a UTC date, None when it is not one: before 1990 (a log of
+    relative times) or beyond what a date can be (year 9999: a corrupt time stamp)."""
+    if not t >= 631152000:
         return None
-    return datetime.fromtimestamp(t, timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+    try:
+        return datetime.fromtimestamp(t, timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+    except (ValueError, OverflowError, OSError):
+        return None
 
 
 def replay(
@@ -217,14 +228,11 @@ def replay(
 
     opts = options or ReplayOptions()
     config, pipeline, settings = gateway.config, gateway.pipeline, gateway.settings
-    out = Path(outdir)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: not a directory")
     names = [v.name for v in config.variables]
     unknown = [n for n in opts.reset_variables or () if n not in names]
     if unknown:
         raise InputError(f"--reset-variable: no variable {unknown[0]!r} ({', '.join(names)})")
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(outdir)
     first_fmt = logs.sources[0].format
     fmt = fmt or (first_fmt if first_fmt in WRITE_FORMATS else "log")
     stem = output_stem(log_names)
@@ -234,6 +242,8 @@ def replay(
         "summary": out / f"{stem}.summary.json",
         **{f"csv:{n}": out / f"{stem}.{n}.csv" for n in names},
     }
+    record_file = getattr(record, "path", None)
+    refuse_inputs(paths.values(), [*log_names, *config.files, record_file])
     origin = logs.origin
     period = settings.period_s
     max_gap = max_gap_default(config) if opts.max_gap is None else opts.max_gap

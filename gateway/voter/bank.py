@@ -169,6 +169,36 @@ class _Coefficients:
         self.fade_step = _param([s if np.isfinite(s) else 0.0 for s in steps], float)
 
 
+def lane_bytes(p: Params) -> int:
+    """A lane's memory, about: its per-signal state, its two windows' rings, one step's
+    temporaries, its coefficients and its entry in the parameter tuple (bytes)."""
+    rings = 4 * (p.flagged.window_cycles + p.derived.osc_window_cycles)
+    return 8 * 4 * 24 + rings + 8 * 4 * 64 + 8 * 33
+
+
+#: banks needing more than this are first asked of the kernel (bytes)
+_PROBE_BYTES = 1 << 26
+
+
+def _check_memory(lanes: int, p: Params) -> None:
+    """Refuse at once a bank larger than this machine can hold: building it would end
+    in the kernel's OOM killer, not in an error. The kernel is asked for the whole
+    amount as one untouched reservation, which it refuses when it cannot give it."""
+    if not isinstance(lanes, int):
+        return  # the lane count's own checks below say what is wrong with it
+    need = lanes * lane_bytes(p)
+    if need <= _PROBE_BYTES:
+        return
+    try:
+        probe = np.empty(need, dtype=np.uint8)  # reserved, never written: costs nothing
+    except MemoryError:
+        raise MemoryError(
+            f"VoterBank: {lanes:,} lanes need about {need / 2**30:,.1f} GiB, more than this "
+            "machine can give"
+        ) from None
+    del probe
+
+
 _F64 = np.dtype(np.float64)
 _BOOL = np.dtype(np.bool_)
 
@@ -217,6 +247,7 @@ class VoterBank:
     def __init__(self, params: Params | Sequence[Params], lanes: int | None = None) -> None:
         if isinstance(params, Params):
             n = 1 if lanes is None else lanes
+            _check_memory(n, params)
             plist = (params,) * n
         else:
             plist = tuple(params)

@@ -60,6 +60,7 @@ from typing import Any
 import can
 
 from gateway.errors import InputError
+from gateway.files.bounded import check_regular
 from gateway.files.logs import blf as _blf
 
 #: suffix -> format name (the names ``--format`` uses)
@@ -134,6 +135,8 @@ class LogReport:
     longest_gap_s: float = 0.0
     longest_gap_at: float | None = None  # log time of the frame after the gap
     truncated: str | None = None  # where the file stopped early
+    no_time: int = 0  # frames stamped nan or inf: left out
+    first_no_time: str | None = None  # where the first is (file:line, or after frame N)
     skipped_lines: int = 0  # lines python-can's reader skipped with a message
     skipped_example: str | None = None
     skipped_objects: dict[str, int] = field(default_factory=dict)  # BLF bus events dropped
@@ -152,6 +155,11 @@ class LogReport:
                 f"{self.path}: {self.backwards} frames stamped earlier than the frame before "
                 f"them (first: frame {self.first_backwards}, largest step back "
                 f"{self.max_backwards_s * 1e6:.0f} us): taken at the previous frame's time"
+            )
+        if self.no_time:
+            out.append(
+                f"{self.first_no_time}: {self.no_time} frame{'s' if self.no_time != 1 else ''} "
+                "stamped nan or inf (not a time), the first here: left out"
             )
         if self.skipped_lines:
             out.append(
@@ -336,8 +344,7 @@ class LogSource:
         self.path = Path(path)
         self.buses = buses
         self.format = log_format(self.path)
-        if not self.path.is_file():
-            raise InputError(f"{self.path}: no such log file")
+        check_regular(self.path, InputError, "log file", missing=True)  # not /dev/zero, a FIFO ...
         self.channel = None if channel is None else str(channel)
         self.start = start
         self.stop = stop
@@ -360,8 +367,9 @@ class LogSource:
         try:
             with _capture_skips():
                 for msg in reader:
-                    if self.channel is None or (
-                        channel_name(msg.channel, self.format) == self.channel
+                    if math.isfinite(msg.timestamp) and (
+                        self.channel is None
+                        or channel_name(msg.channel, self.format) == self.channel
                     ):
                         return float(msg.timestamp)
         except Exception:  # the full read reports it, with the line
@@ -399,6 +407,11 @@ class LogSource:
                             continue
                         msg.channel = bus
                     t = msg.timestamp
+                    if not math.isfinite(t):  # '(nan)' in a candump line: no time to put it at
+                        rep.no_time += 1
+                        if rep.first_no_time is None:
+                            rep.first_no_time = self._where(lines, seen)
+                        continue
                     if t < prev:
                         t = self._backwards(t, prev, seen)
                     if not (start <= t < stop):

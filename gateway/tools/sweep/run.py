@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from gateway.errors import ConfigError, InputError, QuadvoteError
-from gateway.files.logs.write import atomic_output
+from gateway.files.logs.write import atomic_output, output_dir, refuse_inputs
 from gateway.tools.progress import Progress
 from gateway.tools.sweep import report
 from gateway.tools.sweep.engine import (
@@ -46,6 +46,9 @@ from gateway.tools.sweep.engine import (
 )
 from gateway.tools.sweep.grid import Grid, load_grid
 from gateway.tools.sweep.score import Scoring
+
+#: the files a sweep writes into OUTDIR: ``sweep`` and these
+OUTPUT_SUFFIXES = (".csv", ".logs.csv", ".detections.csv", ".summary.json", ".png")
 
 
 @dataclass
@@ -143,11 +146,21 @@ def sweep(
     paths = [str(Path(p).resolve()) for p in logs]
     if not paths:
         raise InputError("no log files given")
-    out = Path(outdir)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(outdir)
+    from gateway.tools.simulate import truth_paths
+
+    refuse_inputs(
+        [out / f"sweep{suffix}" for suffix in OUTPUT_SUFFIXES],
+        [*paths, *(t for p in paths for t in truth_paths(p)), *gw.config.files, g.source],
+    )
     per_lane = bytes_per_lane(checked.window_cycles)
+    notes: list[str] = []
+    if workers is not None and scheduler is None:
+        from gateway.tools.sweep.fleet import capped_workers
+
+        workers, capped = capped_workers(workers)
+        if capped:
+            notes.append(capped)
 
     with contextlib.ExitStack() as stack:
         client = None
@@ -210,6 +223,7 @@ def sweep(
         ok = [i for i in range(len(paths)) if i not in failed and done.get(i, 0) == blocks]
         result = _finish(spec, base, paths, ok, failed, infos, parts, blocks, size, w, out,
                          baseline, plot, top)  # fmt: skip
+    result.warnings[:0] = notes
     result.lane_cycles = lane_cycles
     result.seconds = time.perf_counter() - began
     result.unit_seconds, result.unit_cpu_seconds = unit_s, unit_cpu_s
