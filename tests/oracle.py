@@ -67,6 +67,9 @@ class OracleVoter:
         self.n_split = n_cycles(params.split.persistence_s, rate)
         self.n_healing = n_cycles(params.consolidation.healing_s, rate)
         self.n_cons = n_cycles(params.consolidation.persistence_s, rate)
+        # R-D-21: None when re-acquisition is switched off
+        re = params.reacquisition
+        self.n_reacq = n_cycles(re.time_s, rate) if re.enabled else None
         # 2.3.4 / R-D-7: full cycles to see in the window, from the seconds.
         o = params.oscillation
         self.n_osc = math.floor(o.window_s * o.band_low_rad_s / (2 * math.pi))
@@ -144,6 +147,8 @@ class OracleVoter:
         self.k = 0
         self.k_e = 0
         self.w_e = 0.0
+        # R-D-21: cycles in a row with every input validity 0
+        self.outage = 0
 
     # ---------------------------------------------------------------- modules
     def _flagged_window(self, ivf: list[bool]) -> list[bool]:
@@ -458,6 +463,16 @@ class OracleVoter:
 
         # 1. flagged faults: a non-finite sample counts as input validity 0
         ivf = [iv[i] and math.isfinite(x[i]) for i in range(N_SIGNALS)]
+        # 0. re-acquisition (R-D-21): after more than n_reacq cycles with every input
+        # validity 0, a cycle with a valid signal starts as at power-on
+        reacquired = False
+        if any(ivf):
+            if self.n_reacq is not None and self.outage > self.n_reacq:
+                self._power_on()
+                reacquired = True
+            self.outage = 0
+        else:
+            self.outage += 1
         flagged = self._flagged_window(ivf)
         # 2. range check and the value hold, then complete 1.3
         rng = self._range_check(x, ivf, reset)
@@ -495,6 +510,7 @@ class OracleVoter:
             "quality": quality,
             "split_suspected": suspected,
             "split_confirmed": confirmed,
+            "reacquired": reacquired,
             "valid": valid,
             "inst": inst,
             "miscompare": miscompare,
@@ -507,7 +523,7 @@ class OracleVoter:
 
 
 #: Output keys, in the output CSV's column order (``used`` last).
-SCALAR_KEYS = ("voted", "faded", "quality", "split_suspected", "split_confirmed")
+SCALAR_KEYS = ("voted", "faded", "quality", "split_suspected", "split_confirmed", "reacquired")
 SIGNAL_KEYS = (
     "valid",
     "inst",

@@ -44,6 +44,7 @@ FAULT_KINDS = (
     "nonfinite",
     "split",
     "offset",
+    "outage",
 )
 #: Draw weights: the kinds that need long intervals or a lucky combination come more often.
 _WEIGHTED_KINDS = (
@@ -142,6 +143,10 @@ def params_mappings(draw: st.DrawFn) -> dict[str, Any]:
             "persistence_s": draw(st.sampled_from([0.0, 0.0, 0.0, 0.01, 0.05, 0.1])),
         },
         "fading": {"transition_s": draw(times)},
+        "reacquisition": {
+            "enabled": draw(_sometimes(80)),
+            "time_s": draw(st.sampled_from([0.0, 0.01, 0.05, 0.1, 0.2])),
+        },
     }
 
 
@@ -198,6 +203,10 @@ def faults(draw: st.DrawFn, p: Params, n_cycles: int) -> Fault:
     elif kind == "nonfinite":
         length = draw(st.integers(1, 6))
         mag = draw(st.sampled_from([math.nan, math.inf, -math.inf]))
+    elif kind == "outage":
+        length = draw(st.integers(1, 150))
+        signals = (0, 1, 2, 3)
+        mag = draw(st.sampled_from([0.0, 1.0, -1.0])) * mis.persistent_on * draw(st.floats(1, 3))
     else:  # split
         length = draw(st.integers(5, 200))
         first = draw(st.permutations([0, 1, 2, 3]))
@@ -242,11 +251,19 @@ def _apply(f: Fault, p: Params, x: list[list[float]], v: list[list[bool]], rng: 
                 v[k][i] = rng.random() < 0.7
             elif f.kind == "split":
                 x[k][i] += f.magnitude if pos < 2 else -f.magnitude
+            elif f.kind == "outage":
+                v[k][i] = False  # every signal: the frame carrying them all is gone
+                if rng.random() < 0.5:
+                    x[k][i] = 1e6 * rng.random()
+    if f.kind == "outage":
+        for k in range(end, n):  # the variable moved meanwhile
+            for i in f.signals:
+                x[k][i] += f.magnitude
 
 
 #: the modules every scenario may aim at: each in about 40 % of scenarios (55 % for the
 #: split and the oscillation, which other faults of the same scenario often mask)
-MODULES = ("flagged", "range", "miscompare", "oscillation", "split", "reset")
+MODULES = ("flagged", "range", "miscompare", "oscillation", "split", "reacquisition", "reset")
 
 
 def _sometimes(percent: int) -> st.SearchStrategy[bool]:
@@ -292,6 +309,11 @@ def aimed_fault(draw: st.DrawFn, module: str, p: Params, n_cycles: int) -> Fault
         mag = p.split.large_threshold / 2 * draw(st.floats(1.1, 1.5))
         length = round(p.split.persistence_s * rate) + margin
         signals = tuple(draw(st.permutations([0, 1, 2, 3])))
+    elif module == "reacquisition":
+        kind, freq = "outage", 0.0
+        mag = draw(st.sampled_from([-1, 1])) * p.miscompare.persistent_on * draw(st.floats(1, 3))
+        length = round(p.reacquisition.time_s * rate) + margin
+        signals = (0, 1, 2, 3)
     else:
         return None
     length = min(length, n_cycles - 10)
@@ -346,6 +368,7 @@ def scenarios(
         "osc_out": 0,
         "osc_all": 0,
         "split": 0,
+        "outage": 0,
         "spike": 1,
         "freeze": 2,
         "saturate": 2,

@@ -30,14 +30,19 @@ def paper_csv(path, cycles=None) -> None:
             f.write(",".join([*cells, "1", "1", "1", "1", "0"]) + "\n")
 
 
+#: the output columns the format fixes, first and in this order (extra columns may follow)
+FIXED_OUTPUT = (
+    "t", "voted", "faded", "quality",
+    *(f"{name}{i}" for name in ("valid", "inst", "miscompare", "range", "flagged",
+                                "osc_possible", "osc") for i in (1, 2, 3, 4)),
+    "split_suspected", "split_confirmed",
+)  # fmt: skip
+
+
 def test_output_columns_in_notes_order():
-    assert OUTPUT_COLUMNS[:4] == ("t", "voted", "faded", "quality")
-    assert OUTPUT_COLUMNS[4:8] == ("valid1", "valid2", "valid3", "valid4")
-    assert OUTPUT_COLUMNS[8] == "inst1" and OUTPUT_COLUMNS[12] == "miscompare1"
-    assert OUTPUT_COLUMNS[16] == "range1" and OUTPUT_COLUMNS[20] == "flagged1"
-    assert OUTPUT_COLUMNS[24] == "osc_possible1" and OUTPUT_COLUMNS[28] == "osc1"
-    assert OUTPUT_COLUMNS[-2:] == ("split_suspected", "split_confirmed")
-    assert len(OUTPUT_COLUMNS) == 34
+    assert len(FIXED_OUTPUT) == 34
+    assert OUTPUT_COLUMNS[:34] == FIXED_OUTPUT
+    assert OUTPUT_COLUMNS[34:] == ("reacquired",)  # R-D-21, after the fixed ones
 
 
 def test_vote_paper_scenario_matches_the_bank(tmp_path):

@@ -195,6 +195,8 @@ def test_summary_on_stdout_and_nothing_on_stderr(capsys: pytest.CaptureFixture[s
 
 def test_reasons_are_the_role_tables_flags() -> None:
     flags = {r.name for r in ROLES if r.kind == FLAG and r.source == "voter"} - {"valid"}
+    # a restart after an outage (R-D-21) takes no lane out of the vote: not a reason
+    flags -= {"reacquired"}
     assert {r.name for r in LANE_REASONS + VARIABLE_REASONS} == flags
     labels = [label(r) for r in LANE_REASONS + VARIABLE_REASONS]
     assert len(set(labels)) == len(labels) and all(labels)

@@ -1,7 +1,7 @@
 """The shared scenarios reach every module of the voter, not just add noise.
 
 Measured on the bank over a fixed (derandomised) sample of the strategy: each
-of flagged, range, persistent miscompare, oscillation, split and Reset must be
+of flagged, range, persistent miscompare, oscillation, split, re-acquisition and Reset must be
 active in at least 20 % of the scenarios, and the common indications must also
 clear again, so that the bank-oracle comparison and the properties exercise
 the whole of the paper's section 2, not one corner of it.
@@ -30,6 +30,7 @@ ACTIVE = {
     "miscompare": lambda o, sc: o.miscompare.any(),
     "oscillation": lambda o, sc: o.osc_possible.any() or o.osc.any(),
     "split": lambda o, sc: o.split_suspected.any() or o.split_confirmed.any(),
+    "reacquisition": lambda o, sc: o.reacquired.any(),
     "reset": lambda o, sc: any(sc.resets),
 }
 
@@ -47,7 +48,8 @@ def _sample() -> tuple[int, Counter[str], Counter[str]]:
         outs = VoterBank(p).run(sc.values, sc.validities, sc.resets)
         o = type("Cols", (), {})()
         for name in ("flagged", "range", "miscompare", "osc_possible", "osc", "inst", "valid",
-                     "split_suspected", "split_confirmed", "voted", "faded"):  # fmt: skip
+                     "split_suspected", "split_confirmed", "reacquired", "voted",
+                     "faded"):  # fmt: skip
             setattr(o, name, np.array([getattr(x, name)[0] for x in outs]))
         count[0] += 1
         active.update(m for m, f in ACTIVE.items() if f(o, sc))

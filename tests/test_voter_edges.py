@@ -453,8 +453,9 @@ def test_windows_of_different_lengths_per_lane_through_steady_cycles():
 @req("R-2.3.1-1", "R-2.3.1-2")
 def test_flagged_window_refills_after_every_signal_was_invalid():
     """Every window empty (all signals invalid a whole window), then all valid again:
-    the counts rise and the flagged faults clear after ``min_valid_cycles``."""
-    p = params()  # window 10, 8 valid needed
+    the counts rise and the flagged faults clear after ``min_valid_cycles``. Re-acquisition
+    off: with it, this outage of 15 cycles would restart the voter (R-D-21)."""
+    p = params(reacquisition__enabled=False)  # window 10, 8 valid needed
     n = 60
     v = np.ones((n, 4), bool)
     v[10:25] = False

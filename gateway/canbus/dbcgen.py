@@ -57,7 +57,15 @@ from gateway.files.config import (
     StatusConfig,
     VariableConfig,
 )
-from gateway.voter.roles import BY_NAME, FAULT_EVENTS, QUALITY, VALIDITY_EVENTS, VALUE, describe
+from gateway.voter.roles import (
+    BY_NAME,
+    FAULT_EVENTS,
+    QUALITY,
+    RESTART_EVENTS,
+    VALIDITY_EVENTS,
+    VALUE,
+    describe,
+)
 
 #: the paper, as the generated DBC comments cite it
 PAPER = "Oliveira & Galvao, 'A four-signal voting algorithm for aircraft redundant sensors'"
@@ -220,6 +228,8 @@ def _choices(role_name: str) -> tuple[tuple[int, str], ...]:
         return ((0, "Invalid"), (1, "Valid"))
     if role.events == FAULT_EVENTS:
         return ((0, "Ok"), (1, "Fault"))
+    if role.events == RESTART_EVENTS:
+        return ((0, "No"), (1, "Restarted"))
     return ()
 
 

@@ -33,9 +33,9 @@ class FaultEvent:
     t: float  # the caller's clock at the step
     variable: str
     signal: int | None  # 1..4, None for per-variable kinds
-    kind: str  # a role with events (valid, miscompare, ... split_confirmed), or reset
-    state: str  # the role's event states (declared/cleared, lost/restored); applied or
-    #             refused for reset
+    kind: str  # a role with events (valid, miscompare, ... reacquired), or reset
+    state: str  # the role's event states (declared/cleared, lost/restored, restarted);
+    #             applied or refused for reset
     detail: str = ""  # reset: the source, and the reason of a refusal
 
 
@@ -80,7 +80,8 @@ class FaultDiff:
             if changed.any():
                 for v, i in zip(*np.nonzero(changed), strict=True):
                     state = on if a[v, i] else off
-                    events.append(FaultEvent(t, names[v], int(i) + 1, role.name, state))
+                    if state is not None:
+                        events.append(FaultEvent(t, names[v], int(i) + 1, role.name, state))
         for role in VARIABLE_EVENTS:
             on, off = role.events  # type: ignore[misc]
             a = cur[:, j]
@@ -89,7 +90,8 @@ class FaultDiff:
             if changed.any():
                 for v in np.flatnonzero(changed).tolist():
                     state = on if a[v] else off
-                    events.append(FaultEvent(t, names[v], None, role.name, state))
+                    if state is not None:  # a one-cycle indication: its fall is no event
+                        events.append(FaultEvent(t, names[v], None, role.name, state))
         prev_all[...] = cur  # the views in self.prev follow
         return events
 

@@ -1,7 +1,7 @@
 """The voter parameter file: YAML read and validated into a frozen :class:`Params`.
 
-The schema (every key of the paper's Table 3, in seconds, Hz and rad/s) is in
-docs/config.md. This is the edge: the voter itself (:mod:`gateway.voter`)
+The schema (every key of the paper's Table 3, in seconds, Hz and rad/s, all required,
+and the optional ``reacquisition`` section of R-D-21) is in docs/voter.md. This is the edge: the voter itself (:mod:`gateway.voter`)
 never reads a file nor imports the schema helpers, so that it stays pure numpy.
 """
 
@@ -22,7 +22,9 @@ from gateway.voter.params import (
     MiscompareParams,
     OscillationParams,
     Params,
+    REACQUISITION_TIME_S,
     RangeParams,
+    ReacquisitionParams,
     SplitParams,
 )
 
@@ -100,5 +102,13 @@ def params_from_mapping(data: Mapping[str, Any], source: str | None = None) -> P
     s = top.section("fading")
     fad = FadingParams(s.number("transition_s", ge=0))
     s.done()
+
+    # not in the paper (R-D-21): optional, so that a file of the paper's keys alone
+    # re-acquires with the defaults
+    s = top.section("reacquisition", {})
+    reacq = ReacquisitionParams(
+        s.boolean("enabled", True), s.number("time_s", REACQUISITION_TIME_S, ge=0)
+    )
+    s.done()
     top.done()
-    return Params(rate, flagged, rng, mis, osc, split, cons, fad)
+    return Params(rate, flagged, rng, mis, osc, split, cons, fad, reacq)

@@ -11,6 +11,10 @@ consistent with that cycle's inputs:
     (2.3.4) -> consolidation (2.4) -> instantaneous miscompare (2.3.2)
     -> vote (2.5) -> fading (2.6)
 
+Before them, a lane whose every input validity has been 0 for longer than the
+re-acquisition time starts again as at power-on in the first cycle with a valid
+signal (R-D-21, not in the paper).
+
 No I/O, no clock: the caller supplies one sample per signal per cycle.
 """
 
@@ -54,6 +58,7 @@ class VoterOutput:
     osc: np.ndarray  # (B, 4) confirmed oscillatory fault
     split_suspected: np.ndarray  # (B,)
     split_confirmed: np.ndarray  # (B,)
+    reacquired: np.ndarray  # (B,) this cycle started as at power-on after an outage (R-D-21)
     used: np.ndarray  # (B, 4) signals in this cycle's vote
 
 
@@ -94,6 +99,7 @@ class BankState:
     fade_start: np.ndarray  # (B,)
     fade_elapsed: np.ndarray  # (B,)
     fade_active: np.ndarray  # (B,)
+    outage: np.ndarray  # (B,) cycles in a row with every input validity 0 (R-D-21)
 
     @property
     def lanes(self) -> int:
@@ -125,6 +131,10 @@ def _pad_history(history: np.ndarray, length: int, fill: bool) -> np.ndarray:
         return history
     pad = np.full((*history.shape[:2], missing), fill, dtype=bool)
     return np.concatenate([pad, history], axis=2)
+
+
+#: an outage count no lane reaches: re-acquisition switched off
+_NEVER = int(np.iinfo(np.int64).max)
 
 
 def _param(values: Sequence[float], dtype: type[float] | type[int] | type[bool]) -> PerLane:
@@ -164,6 +174,14 @@ class _Coefficients:
         self.split_cycles = _param([x.split_cycles for x in d], int)
         self.healing = _param([x.healing_cycles for x in d], int)
         self.cons_cycles = _param([x.consolidation_cycles for x in d], int)
+        # R-D-21: an outage longer than this restarts the lane; never where switched off
+        self.reacq_cycles = _param(
+            [
+                x.reacquisition_cycles if p.reacquisition.enabled else _NEVER
+                for p, x in zip(params, d, strict=True)
+            ],
+            int,
+        )
         steps = [x.fade_step for x in d]
         self.fade_enabled = _param([bool(np.isfinite(s)) for s in steps], bool)
         self.fade_step = _param([s if np.isfinite(s) else 0.0 for s in steps], float)
@@ -201,6 +219,7 @@ _LANE_FIELDS = (
     "fade_start",
     "fade_elapsed",
     "fade_active",
+    "outage",
 )
 
 
@@ -232,6 +251,8 @@ class VoterBank:
         self._rshape = (len(plist),)
         self._c = _Coefficients(plist)
         self._reset_state()
+        #: the power-on state, which a re-acquisition restores lane by lane (R-D-21)
+        self._power_on = self.state
 
     # -- construction ---------------------------------------------------------
     def _reset_state(self) -> None:
@@ -261,6 +282,7 @@ class VoterBank:
         self._fade_start = np.zeros(b)
         self._fade_elapsed = np.zeros(b, dtype=np.int64)
         self._fade_active = np.zeros(b, dtype=bool)
+        self._outage = np.zeros(b, dtype=np.int64)
         self._sync_flags()
 
     def _sync_flags(self) -> None:
@@ -282,6 +304,7 @@ class VoterBank:
             np.count_nonzero(self._latched) or np.count_nonzero(self._fault_count)
         )
         self._fade_busy = bool(np.count_nonzero(self._fade_active))
+        self._outage_busy = bool(np.count_nonzero(self._outage))
 
     @property
     def lanes(self) -> int:
@@ -318,6 +341,20 @@ class VoterBank:
         self._bp.z1 = np.ascontiguousarray(snapshot.bp_z1.T)
         self._bp.z2 = np.ascontiguousarray(snapshot.bp_z2.T)
         self._sync_flags()
+
+    def _restart(self, lanes: np.ndarray) -> None:
+        """R-D-21: the ``lanes`` ((B,) bool) start again as at power-on, the others go on.
+
+        Through the snapshot, whose restore R-D-19 makes exact: the restarted lanes hold
+        what a new bank holds, field by field. Only in a cycle that re-acquires.
+        """
+        now, fresh = self.state, self._power_on
+        merged = {}
+        for f in fields(BankState):
+            a = getattr(now, f.name)
+            mask = lanes.reshape(-1, *([1] * (a.ndim - 1)))
+            merged[f.name] = np.where(mask, getattr(fresh, f.name), a)
+        self.state = BankState(**merged)
 
     # -- the cycle --------------------------------------------------------------
     def _checked(
@@ -388,8 +425,21 @@ class VoterBank:
         rst = reset
         r = rst if np.count_nonzero(rst) else None
 
-        # 1-2. flagged window, range check and the value hold (2.3.1, 2.3.3)
+        # 0. re-acquisition (R-D-21): every input validity 0 for longer than the
+        # re-acquisition time, and a valid signal now: this lane starts as at power-on
         ivf = flagged.input_validity(x, iv)
+        reacquired = none[0]
+        if self._outage_busy or np.count_nonzero(ivf) != ivf.size:
+            any_valid = np.logical_or.reduce(ivf, axis=0)
+            if self._outage_busy or np.count_nonzero(any_valid) != any_valid.size:
+                restart = flagged.reacquire(any_valid, self._outage, c.reacq_cycles)
+                if np.count_nonzero(restart):
+                    self._restart(restart)
+                    reacquired = restart
+                self._outage = flagged.outage(any_valid, self._outage)
+                self._outage_busy = bool(np.count_nonzero(self._outage))
+
+        # 1-2. flagged window, range check and the value hold (2.3.1, 2.3.3)
         count = flagged.update_window(self._flag_win, ivf)
         oor = range_check.out_of_range(x, ivf, c.lower, c.upper)
         oor_any = bool(np.count_nonzero(oor))
@@ -571,6 +621,7 @@ class VoterBank:
             osc=osc_conf.T,
             split_suspected=split_susp,
             split_confirmed=split_conf,
+            reacquired=reacquired,
             used=used.T,
         )
 

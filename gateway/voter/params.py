@@ -85,6 +85,21 @@ class FadingParams:
 
 
 @dataclass(frozen=True)
+class ReacquisitionParams:
+    """R-D-21 (not in the paper): after every input validity has been 0 for longer than
+    ``time_s``, the next cycle with a valid signal starts as at power-on."""
+
+    enabled: bool
+    time_s: float
+
+
+#: the default re-acquisition time: five times the longest total outage the flagged
+#: window of the project's parameter files absorbs (10 cycles, 8 valid needed: 2 cycles at
+#: 100 Hz) and as long as that window, so that a glitch the window rides through never
+#: restarts the voter, while any outage that has flagged every signal is soon a restart
+#: (docs/voter.md, "Re-acquisition after a total outage")
+REACQUISITION_TIME_S = 0.1
+@dataclass(frozen=True)
 class Derived:
     """Cycle counts and coefficients the core uses, derived once from the seconds."""
 
@@ -96,6 +111,7 @@ class Derived:
     split_cycles: int
     healing_cycles: int
     consolidation_cycles: int
+    reacquisition_cycles: int
     miscompare_gain: float
     fade_step: float
     bp_b0: float
@@ -116,6 +132,7 @@ class Params:
     split: SplitParams
     consolidation: ConsolidationParams
     fading: FadingParams
+    reacquisition: ReacquisitionParams
     derived: Derived = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -132,6 +149,7 @@ class Params:
             "split",
             "consolidation",
             "fading",
+            "reacquisition",
         ):
             out[name] = dict(vars(getattr(self, name)))
         return out
@@ -155,6 +173,7 @@ def _derive(p: Params) -> Derived:
         split_cycles=cycles(p.split.persistence_s, p.rate_hz),
         healing_cycles=cycles(p.consolidation.healing_s, p.rate_hz),
         consolidation_cycles=cycles(p.consolidation.persistence_s, p.rate_hz),
+        reacquisition_cycles=cycles(p.reacquisition.time_s, p.rate_hz),
         miscompare_gain=1.0 - math.exp(-ts / p.miscompare.filter_tau_s),
         fade_step=fade_step,
         bp_b0=b0,

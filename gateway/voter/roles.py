@@ -24,6 +24,8 @@ VALUE, QUALITY, FLAG, COUNTER = "value", "quality", "flag", "counter"
 #: a fault is declared and cleared
 VALIDITY_EVENTS = ("restored", "lost")
 FAULT_EVENTS = ("declared", "cleared")
+#: a one-cycle indication: an event when it rises, none when it falls
+RESTART_EVENTS: tuple[str, None] = ("restarted", None)
 
 
 @dataclass(frozen=True)
@@ -36,7 +38,8 @@ class Role:
     for lane n). ``required``: every output message must carry it.
     ``generated``: ``quadvote dbc`` makes a signal for it unless the config
     switches it off (the others only when the config names them). ``events``:
-    the (on, off) states of the fault events a change makes, None for none.
+    the (on, off) states of the fault events a change makes, None for none (an off
+    state None: a rise is an event, a fall is none).
     """
 
     name: str
@@ -45,10 +48,10 @@ class Role:
     suffix: str
     required: bool
     generated: bool
-    events: tuple[str, str] | None
+    events: tuple[str, str | None] | None
     source: str  # "voter": a VoterOutput field; "gateway": added by the gateway
     text: str  # what it is (DBC comments, docs); "{lane}" stands for the lane number
-    section: str  # the section of the paper that defines it, "" for gateway roles
+    section: str  # the section of the paper that defines it, "" for the others
 
 
 # fmt: off
@@ -77,6 +80,8 @@ ROLES: tuple[Role, ...] = (
          "2-by-2 split suspected: voted value held", "2.3.5"),
     Role("split_confirmed", FLAG, False, "SplitConfirmed", False, True, FAULT_EVENTS, "voter",
          "2-by-2 split confirmed: all failed until Reset", "2.3.5"),
+    Role("reacquired", FLAG, False, "Reacquired", False, False, RESTART_EVENTS, "voter",
+         "Re-acquisition after a total outage: restarted as at power-on (R-D-21)", ""),
     Role("reset", FLAG, False, "Reset", False, True, None, "gateway",
          "Reset applied in this cycle", ""),
     Role("counter", COUNTER, False, "Counter", False, True, None, "gateway",

@@ -20,15 +20,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from gateway.tools.demo.timeline import Cycle, Timeline
-from gateway.voter.roles import BY_NAME, FLAG, ROLES, Role
+from gateway.voter.roles import BY_NAME, FLAG, RESTART_EVENTS, ROLES, Role
 
 #: the flag roles of one lane the voter computes, but the validity itself
 LANE_REASONS: tuple[Role, ...] = tuple(
     r for r in ROLES if r.kind == FLAG and r.lanes and r.source == "voter" and r.name != "valid"
 )
-#: the flag roles of a whole variable (they take every lane out of the vote)
+#: the flag roles of a whole variable (they take every lane out of the vote; a restart
+#: after an outage takes none out)
 VARIABLE_REASONS: tuple[Role, ...] = tuple(
-    r for r in ROLES if r.kind == FLAG and not r.lanes and r.source == "voter"
+    r
+    for r in ROLES
+    if r.kind == FLAG and not r.lanes and r.source == "voter" and r.events != RESTART_EVENTS
 )
 VALID = BY_NAME["valid"]
 FLAGGED = BY_NAME["flagged"]
