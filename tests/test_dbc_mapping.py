@@ -63,6 +63,7 @@ class Bench:
             self.db.get_message_by_name(v.output.message).frame_id: v.name for v in config.variables
         }
         self.k = 0
+        self.events: list[Any] = []  # the fault events of every step
 
     def close(self) -> None:
         for b in self.buses:
@@ -91,6 +92,7 @@ class Bench:
         while (m := self.gateway.recv(0)) is not None:
             self.pipeline.feed(m, t)
         res = self.pipeline.step(t)
+        self.events += res.events
         for f in res.frames:
             self.gateway.send(f)
         decoded: dict[str, Any] = {}
@@ -241,6 +243,87 @@ def test_tesla_one_flag_for_four_speeds(bench_of) -> None:
     assert valid_bits(outs[-1], "WHEEL_SPEED") == [0, 0, 0, 0]
     with pytest.raises(Exception, match="lanes 1 and 2 share validity signal ESP_wheelSpeedsQF"):
         b.encoder.encode(0, speeds, [True, False, True, True])
+
+
+def reacquiring(tmp_path: Path, name: str, enabled: bool) -> dict[str, Any]:
+    """The fixture config ``name`` with its voter parameters inline, re-acquisition
+    (R-D-21) switched on or off."""
+    data = fixture_dict(name)
+    var = data["variables"][0]
+    params = yaml.safe_load(Path(var["params"]).read_text())
+    params["reacquisition"] = {"enabled": enabled}
+    var["params"] = params
+    return data
+
+
+def braking(k: int) -> list[float]:
+    """Four wheel speeds in km/h, braking from 50 at 5 km/h per second (50 Hz cycles)."""
+    v = 50.0 - 0.1 * k
+    return [v, v + 0.5, v - 0.5, v + 0.2]
+
+
+@pytest.mark.req("R-D-21")
+@pytest.mark.parametrize("enabled", [True, False])
+def test_vw_mqb_four_second_dropout_of_the_speeds_frame(
+    bench_of, tmp_path: Path, enabled: bool
+) -> None:
+    """ESP_19, the one frame with all four wheel speeds, is lost for 4 s while the car
+    brakes from 50 to 30 km/h. With re-acquisition the speeds are voted again at once
+    (quality 4, as at power-on); without it, all four lanes miscompare against the vote
+    frozen at 50 km/h and the variable stays at quality 0 (what issue 21 found)."""
+    data = reacquiring(tmp_path, "vw_mqb", enabled)
+    for s in data["variables"][0]["sensors"]:
+        del s["validity"], s["valid_values"]  # valid while fresh: a lost frame times out
+    b = bench_of(load_config(write_config(tmp_path, data)))
+    outs = b.run(50, lambda k: b.encoder.encode(0, braking(0)))
+    assert outs[-1]["WHEEL_SPEED_Quality"] == 4
+    outs = [b.cycle([]) for _ in range(200)]  # 4 s without ESP_19
+    assert outs[-1]["WHEEL_SPEED_Quality"] == 0
+    assert outs[-1]["WHEEL_SPEED_Voted"] == pytest.approx(50.1, abs=0.02), "frozen (2.5)"
+    outs = [b.cycle(b.encoder.encode(0, braking(200))) for _ in range(500)]  # 10 s more
+    restarts = [(e.kind, e.state) for e in b.events if e.kind == "reacquired"]
+    if enabled:
+        assert outs[0]["WHEEL_SPEED_Quality"] == 4, "the first cycle back votes all four"
+        assert outs[0]["WHEEL_SPEED_Voted"] == pytest.approx(30.1, abs=0.02)
+        assert all(o["WHEEL_SPEED_Quality"] == 4 for o in outs)
+        assert restarts == [("reacquired", "restarted")]
+    else:
+        assert all(o["WHEEL_SPEED_Quality"] == 0 for o in outs[-400:])
+        last = outs[-1]
+        assert [last[f"WHEEL_SPEED_Miscompare{i}"] for i in (1, 2, 3, 4)] == [1, 1, 1, 1]
+        assert last["WHEEL_SPEED_Voted"] == pytest.approx(50.1, abs=0.02)
+        assert restarts == []
+
+
+@pytest.mark.req("R-D-21")
+@pytest.mark.parametrize("enabled", [True, False])
+def test_tesla_six_seconds_of_the_shared_invalid_flag(
+    bench_of, tmp_path: Path, enabled: bool
+) -> None:
+    """ESP_wheelSpeedsQF reads ONE_OR_MORE_WSS_INVALID for 6 s while the speeds keep
+    coming and fall from 50 to 20 km/h: the four lanes' input validity is 0 throughout.
+    Re-acquisition votes them again as soon as the flag reads valid; without it they
+    stay failed by miscompare, quality 0 to the end."""
+    cfg = load_config(write_config(tmp_path, reacquiring(tmp_path, "tesla_model3_party", enabled)))
+    b = bench_of(cfg)
+    outs = b.run(50, lambda k: b.encoder.encode(0, braking(0)))
+    assert outs[-1]["WHEEL_SPEED_Quality"] == 4
+    outs = [b.cycle(b.encoder.encode(0, braking(k), [False] * 4)) for k in range(300)]
+    assert outs[-1]["WHEEL_SPEED_Quality"] == 0
+    outs = [b.cycle(b.encoder.encode(0, braking(300))) for _ in range(500)]
+    restarts = [e for e in b.events if e.kind == "reacquired"]
+    if enabled:
+        assert outs[0]["WHEEL_SPEED_Quality"] == 4
+        assert outs[-1]["WHEEL_SPEED_Voted"] == pytest.approx(20.1, abs=0.05)
+        assert all(o["WHEEL_SPEED_Quality"] == 4 for o in outs)
+        assert [(e.variable, e.signal, e.state) for e in restarts] == [
+            ("WHEEL_SPEED", None, "restarted")
+        ]
+    else:
+        assert all(o["WHEEL_SPEED_Quality"] == 0 for o in outs[-400:])
+        last = outs[-1]
+        assert [last[f"WHEEL_SPEED_Miscompare{i}"] for i in (1, 2, 3, 4)] == [1, 1, 1, 1]
+        assert restarts == []
 
 
 def test_abs_quality_bit_matrix_in_another_message(bench_of) -> None:

@@ -75,6 +75,11 @@ BAD = [
     ({"split__large_threshold": 0}, "split.large_threshold", "greater than 0"),
     ({"consolidation__healing_s": -10}, "consolidation.healing_s", "at least 0"),
     ({"fading__transition_s": -0.5}, "fading.transition_s", "at least 0"),
+    ({"reacquisition__time_s": -0.1}, "reacquisition.time_s", "at least 0"),
+    ({"reacquisition__time_s": "1 s"}, "reacquisition.time_s", "must be a number"),
+    ({"reacquisition__time_s": float("inf")}, "reacquisition.time_s", "finite"),
+    ({"reacquisition__enabled": "yes"}, "reacquisition.enabled", "must be true or false"),
+    ({"reacquisition__enabled": 1}, "reacquisition.enabled", "must be true or false"),
 ]
 
 
@@ -124,6 +129,23 @@ def test_unknown_key():
 def test_section_not_a_mapping():
     with pytest.raises(ParamsError, match=r"^range: must be a mapping"):
         params_from_mapping(mapping(range=[1, 2]))
+    with pytest.raises(ParamsError, match=r"^reacquisition: must be a mapping of keys \(got Tr"):
+        params_from_mapping(mapping(reacquisition=True))
+
+
+@pytest.mark.req("R-D-17", "R-D-21")
+def test_reacquisition_keys_are_optional_but_not_unknown():
+    """The section of R-D-21 may be left out, or any of its keys (defaults: on, 0.1 s);
+    a key it does not have is refused like any other."""
+    data = mapping()
+    data["reacquisition"] = {"time": 1.0}
+    with pytest.raises(ParamsError, match=r"^p\.yaml: reacquisition\.time: unknown key \(got 1\.0"):
+        params_from_mapping(data, source="p.yaml")
+    data["reacquisition"] = {"enabled": False}
+    p = params_from_mapping(data)
+    assert p.reacquisition.enabled is False and p.reacquisition.time_s == 0.1
+    del data["reacquisition"]
+    assert params_from_mapping(data) == params()
 
 
 def test_file_errors(tmp_path):

@@ -90,7 +90,7 @@ def test_run_shape_errors_state_every_accepted_shape_and_its_meaning():
 #: BankState fields by what they hold: whole numbers of cycles (R-D-9) or signal
 #: numbers and sides, indications and flags, and real values
 _COUNTS = ("range_count", "split_count", "osc_count", "fault_count", "heal_count",
-           "fade_elapsed", "side", "partner")  # fmt: skip
+           "fade_elapsed", "side", "partner", "outage")  # fmt: skip
 _FLAGS = ("flag_history", "osc_history", "range_fault", "split_confirmed", "own", "pair",
           "osc_possible", "osc_confirmed", "latched", "primed", "used", "fade_active")  # fmt: skip
 _VALUES = ("sample", "bp_z1", "bp_z2", "filt", "vote_value", "voted", "faded", "fade_start")
@@ -140,7 +140,7 @@ def test_power_on_snapshot_is_the_documented_initial_state():
             arr = getattr(s, name)
             assert arr.shape == four and not arr.any(), name
         for name in ("split_count", "split_confirmed", "voted", "primed", "faded",
-                     "fade_start", "fade_elapsed", "fade_active"):  # fmt: skip
+                     "fade_start", "fade_elapsed", "fade_active", "outage"):  # fmt: skip
             arr = getattr(s, name)
             assert arr.shape == (lanes,) and not arr.any(), name
         kinds = _kinds(s)

@@ -1,8 +1,8 @@
 """The voter parameter file: YAML read and validated into a frozen :class:`Params`.
 
 The schema (every key of the paper's Table 3, in seconds, Hz and rad/s, all required,
-and the optional ``reacquisition`` section of R-D-21) is in docs/voter.md. This is the edge: the voter itself (:mod:`gateway.voter`)
-never reads a file nor imports the schema helpers, so that it stays pure numpy.
+and the optional ``reacquisition`` section of R-D-21) is in docs/voter.md. This is the
+edge: the voter itself (:mod:`gateway.voter`) never reads a file nor imports the schema helpers, so that it stays pure numpy.
 """
 
 from __future__ import annotations
@@ -16,13 +16,13 @@ from gateway.errors import ParamsError
 from gateway.files.schema import Section
 from gateway.files.yamlfile import read_yaml
 from gateway.voter.params import (
+    REACQUISITION_TIME_S,
     ConsolidationParams,
     FadingParams,
     FlaggedParams,
     MiscompareParams,
     OscillationParams,
     Params,
-    REACQUISITION_TIME_S,
     RangeParams,
     ReacquisitionParams,
     SplitParams,
