@@ -2,7 +2,8 @@
 
 The schema (every key of the paper's Table 3, in seconds, Hz and rad/s, all required,
 and the optional ``reacquisition`` section of R-D-21) is in docs/voter.md. This is the
-edge: the voter itself (:mod:`gateway.voter`) never reads a file nor imports the schema helpers, so that it stays pure numpy.
+edge: the voter itself (:mod:`gateway.voter`) never reads a file nor imports the schema
+helpers, so that it stays pure numpy.
 """
 
 from __future__ import annotations

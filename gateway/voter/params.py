@@ -99,6 +99,8 @@ class ReacquisitionParams:
 #: restarts the voter, while any outage that has flagged every signal is soon a restart
 #: (docs/voter.md, "Re-acquisition after a total outage")
 REACQUISITION_TIME_S = 0.1
+
+
 @dataclass(frozen=True)
 class Derived:
     """Cycle counts and coefficients the core uses, derived once from the seconds."""
