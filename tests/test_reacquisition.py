@@ -106,6 +106,25 @@ def test_the_restarted_lane_is_a_new_voter_field_by_field(back, reset_then):
     assert not bank.state.split_confirmed[0]
 
 
+@req("R-D-21", "R-D-20")
+def test_an_outage_of_one_lane_restarts_that_lane_alone():
+    """Lane 0 loses every signal, lane 1 none: lane 0 restarts, lane 1 goes on as its own
+    one-lane run and never counts an outage."""
+    x, v, r = outage_run()
+    calm = constant(len(x), SPREAD)
+    xs = np.stack([x, calm], axis=1)
+    vs = np.stack([v, np.ones_like(v)], axis=1)
+    bank = VoterBank(params(), lanes=2)
+    outs = bank.run(xs, vs, np.zeros((len(x), 2), bool))
+    assert [k for k, o in enumerate(outs) if o.reacquired.any()] == [700]
+    assert outs[700].reacquired.tolist() == [True, False]
+    assert bank.state.outage.tolist() == [0, 0]
+    alone = drive(params(), calm)
+    for k, o in enumerate(outs):
+        assert_same_fields(lane(o, 1), alone.outputs[k], k)
+    assert (np.array([o.quality[0] for o in outs[700:]]) == 4).all()
+
+
 @req("R-D-21", "R-D-9")
 def test_an_outage_restarts_once_it_is_longer_than_the_time():
     """time_s 0.1 s at 100 Hz is 10 cycles: an outage of 10 cycles does not restart, one
@@ -163,6 +182,17 @@ def test_a_snapshot_mid_outage_carries_the_count():
     rest = probe.run(x[500:], v[500:], r[500:])
     for j, out in enumerate(rest):
         assert_same_fields(out, whole.outputs[500 + j], 500 + j)
+    # restored at each cycle around the end of the outage, it goes on as the whole run
+    states = []
+    run = VoterBank(params())
+    for k in range(705):
+        run.step(x[k], v[k], r[k])
+        states.append(run.state)
+    for k in range(695, 703):
+        probe = VoterBank(params())
+        probe.state = states[k]
+        for j in (k + 1, k + 2):
+            assert_same_fields(probe.step(x[j], v[j], r[j]), whole.outputs[j], (k, j))
     off = VoterBank(params(reacquisition__enabled=False))
     off.state = bank.state
     assert not any(o.reacquired[0] for o in off.run(x[500:], v[500:], r[500:]))
