@@ -110,7 +110,7 @@ def test_the_restarted_lane_is_a_new_voter_field_by_field(back, reset_then):
 def test_an_outage_of_one_lane_restarts_that_lane_alone():
     """Lane 0 loses every signal, lane 1 none: lane 0 restarts, lane 1 goes on as its own
     one-lane run and never counts an outage."""
-    x, v, r = outage_run()
+    x, v, _ = outage_run()
     calm = constant(len(x), SPREAD)
     xs = np.stack([x, calm], axis=1)
     vs = np.stack([v, np.ones_like(v)], axis=1)
