@@ -28,3 +28,6 @@ consolidation:
   persistence_s: 0.0
 fading:
   transition_s: 1.0
+reacquisition:              # not in the paper (R-D-21): optional, these are the defaults
+  enabled: true             # every input validity 0 for longer than time_s: the next
+  time_s: 0.1               # cycle with a valid signal starts as at power-on
