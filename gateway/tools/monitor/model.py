@@ -352,6 +352,8 @@ class Monitor:
                     continue
                 assert role.events is not None
                 state = role.events[0] if a else role.events[1]
+                if state is None:  # a role with one event (a restart): nothing on its end
+                    continue
                 self._events.append(Event(t, name, lane + 1, role.name, state, detail))
                 if role.events == FAULT_EVENTS and not a:
                     var.cleared_at[lane] = t
@@ -360,7 +362,8 @@ class Monitor:
             if a is not None and bool(a) != bool(b):
                 assert role.events is not None
                 state = role.events[0] if a else role.events[1]
-                self._events.append(Event(t, name, None, role.name, state, detail))
+                if state is not None:  # a role with one event (a restart): nothing on its end
+                    self._events.append(Event(t, name, None, role.name, state, detail))
         if cur.get(("reset", None)):
             var.reset_at = t
             self._events.append(Event(t, name, None, "reset", "applied"))
