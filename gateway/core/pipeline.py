@@ -396,6 +396,10 @@ class Pipeline(SampleTable):
                 self._faults.prev[kind][v] = a[w]
         self._n_fresh = int(np.count_nonzero(self.fresh))
         self._t_step, self._dead = old._t_step, None
+        # the counters count since start (docs/config.md), not since the last reload: the
+        # status and health frames must never see a reload as counters going back
+        self.stats = dataclasses.replace(old.stats)
+        self.reset_gate.refused = old.reset_gate.refused
         self.bus_off = old.bus_off
         # the Reset sources' levels (a source held at 1 must not act again after a reload),
         # and decisions not yet turned into events, for the variables kept
