@@ -12,6 +12,7 @@ from __future__ import annotations
 import sqlite3
 import time
 import uuid
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -135,16 +136,21 @@ def test_a_heartbeat_with_more_than_a_frame_holds_is_refused_naming_the_key() ->
 
 class VirtualTime(Clock):
     """The loop's clock on virtual time: a wait on the bus (at most a period) lets the time
-    run to its end at once; a longer span asked for is a measurement (log text), not a
-    wait. ``burn(s)``: the loop's work took ``s`` (an overrun when past the deadline)."""
+    run to its end at once, unless frames are already queued (``queued``: the bus's
+    :meth:`GatewayBus.queued`), which a real wait returns at once for; a longer span asked
+    for is a measurement (log text), not a wait. ``burn(s)``: the loop's work took ``s``
+    (an overrun when past the deadline)."""
 
     def __init__(self, period: float) -> None:
         super().__init__(1.0, zero=True)
         self.t = 100.0
         self.period = period
         self.now = lambda: self.t  # type: ignore[method-assign]
+        self.queued: Callable[[], bool] = lambda: False
 
     def real_seconds(self, span: float) -> float:
+        if self.queued():
+            return 0.0
         if 0 < span <= self.period + 1e-9:
             self.t += span
             return 0.0
@@ -195,6 +201,7 @@ def test_outages_skipped_deadlines_record_drops_and_bus_off_move_on_the_health_f
     bus = GatewayBus(
         link.opener, name="virtual", clock=clock, resume_s=0.05, link_check=lambda: link.up
     )
+    clock.queued = bus.queued
     # no filters: python-can's software filters would drop the error frames, which a
     # SocketCAN socket takes through its error mask
     # the maintenance record, locked by another writer: the loop's entries queue up, the
@@ -285,6 +292,67 @@ def test_stale_frames_shed_from_a_real_queue_are_counted_on_the_health_frame() -
         tx.shutdown()
     (health,) = health_of(gw.db, frames)
     assert health["QV_FramesShed"] == 7 and fed == []
+
+
+@pytest.mark.parametrize("mode", ["timer", "frame"])
+def test_a_step_longer_than_its_period_still_sheds_the_stale_frames(mode: str) -> None:
+    """Found on the vcan bench in a starved guest: a step that costs more than its period
+    (here 1.5 periods of virtual time, decoding a frame a twentieth) left timer mode no
+    time to shed (its quarter period counted from before the step), so it voted the
+    queue's oldest frames slot after slot, with QV_FramesShed at 0."""
+    data = demo_dict()
+    data["status"] = ["QV_Status", "QV_Health"]
+    gw = builder.build(parse_config(data, "<demo with health>", BENCH_YAML.parent), mode=mode)
+    period = gw.settings.period_s
+    clock = VirtualTime(period)
+    ch = f"qv-health-{uuid.uuid4().hex[:8]}"
+    bus = GatewayBus.open(BusConfig("virtual", ch), gw.pipeline.can_filters(), clock=clock)
+    clock.queued = bus.queued
+    tx = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
+    rx = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
+    pipeline = gw.pipeline
+    feed, step = pipeline.feed, pipeline.step
+
+    def slow_feed(msg: can.Message, t: float) -> None:
+        clock.burn(period / 20)
+        feed(msg, t)
+
+    def slow_step(t: float) -> Any:
+        clock.burn(1.5 * period)
+        return step(t)
+
+    pipeline.feed, pipeline.step = slow_feed, slow_step  # type: ignore[method-assign]
+    seen: list[can.Message] = []
+
+    def after_slot(loop: Any) -> None:
+        while (m := rx.recv(0)) is not None:
+            seen.append(m)
+        if loop.stepper.slot >= 12:
+            loop.request_stop()
+
+    loop = Loop.of(gw, bus, clock=clock, after_slot=after_slot)
+    flood = 400
+    try:
+        aoa1 = gw.db.get_message_by_name("AOA_1_Data")
+        for k in range(flood):
+            tx.send(
+                can.Message(
+                    arbitration_id=aoa1.frame_id, data=bytes(aoa1.length), is_extended_id=False
+                )
+            )
+        time.sleep(0.2)  # they have waited 0.2 s: stale, at any load (a bound from below)
+        loop.run()
+    finally:
+        bus.shutdown()
+        tx.shutdown()
+        rx.shutdown()
+    fed = pipeline.stats.frames
+    assert bus.stats.backlog_slots >= 1
+    # the first slot decoded what its time allowed (20 frames); the rest were shed at once
+    assert fed <= 2 * 20 and bus.stats.shed == flood - fed
+    health = health_of(gw.db, seen)
+    assert health[-1]["QV_FramesShed"] == bus.stats.shed
+    assert health[-1]["QV_BacklogCycles"] == bus.stats.backlog_slots
 
 
 def test_e2e_failures_move_on_the_health_frame() -> None:

@@ -406,10 +406,13 @@ class GatewayBus:
                 self._confirm()
         return msg
 
-    def _readable(self) -> bool:
-        """Is a frame still queued? (interfaces without a file descriptor: unknown, False)."""
+    def queued(self) -> bool:
+        """Is a frame still queued? (python-can's ``virtual`` interface has no file
+        descriptor but a queue of its own; other interfaces without one: unknown, False)."""
         if self._fileno is None:
-            return False
+            pending = getattr(self.bus, "queue", None)
+            qsize = getattr(pending, "qsize", None)
+            return bool(qsize()) if callable(qsize) else False
         try:
             ready, _, _ = select.select([self._fileno], [], [], 0.0)
         except (OSError, ValueError):
@@ -427,7 +430,7 @@ class GatewayBus:
         while self.bus is not None and n < limit:
             now = self.clock()
             if now >= until:
-                if self._readable():
+                if self.queued():
                     self.stats.backlog_slots += 1
                 break
             msg = self._recv(0.0)

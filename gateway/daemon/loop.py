@@ -271,7 +271,10 @@ class Loop:
                 self._housekeeping(now)
                 if bus.stats.backlog_slots != self._backlog_mark:
                     self._backlog_mark = bus.stats.backlog_slots
-                    self._shed(now, sink)
+                    # from the end of the step, in both modes: timer mode steps after
+                    # ``now`` was taken, and a step longer than a quarter period left no
+                    # time to shed, so the voter went on voting ever older frames
+                    self._shed(now_of(), sink)
                 elif self._overload_since is not None and now - self._overload_last > 1.0:
                     self._overload_over(now)
                 if now >= next_status:
@@ -311,15 +314,18 @@ class Loop:
 
         A frame that waited longer than a period is older than a newer sample of
         the same sensor behind it: dropped undecoded, within a quarter of a period
-        after the step, so that the next slot starts on fresh frames and still has
-        its time to decode them. Frames that merely arrived at the deadline are
+        after the step (``now``: when the step's work ended, in timer mode as in frame
+        mode), so that the next slot starts on fresh frames and still has its time to
+        decode them. Frames that merely arrived at the deadline are
         kept (the first one is fed, the rest wait for the next slot). Shedding
         starts an overload: one warning and one ``overload`` entry, then one
         ``overload_end`` with its counts once a second has passed without any.
         """
         bus = self.bus
         period = self.settings.period_s
-        shed = bus.shed(now + period / 4, self.clock.real_seconds(period), sink)
+        # a frame's age is on the wall clock (its receive timestamp): a period in real
+        # seconds (the clock's speed, not its wait: a virtual clock's wait moves its time)
+        shed = bus.shed(now + period / 4, period / self.clock.speed, sink)
         if not shed:
             return
         self._overload_last = now
