@@ -334,7 +334,7 @@ def test_a_step_longer_than_its_period_still_sheds_the_stale_frames(mode: str) -
     flood = 400
     try:
         aoa1 = gw.db.get_message_by_name("AOA_1_Data")
-        for k in range(flood):
+        for _ in range(flood):
             tx.send(
                 can.Message(
                     arbitration_id=aoa1.frame_id, data=bytes(aoa1.length), is_extended_id=False
