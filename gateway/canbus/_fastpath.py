@@ -20,12 +20,19 @@ that an upgrade of either library touches this file only:
 Each is checked against the public path when it is built (probe payloads, both
 frame constructions) and falls back to it on any difference; docs/benchmarks.md
 has what each one saves.
+
+The functions made here are closures or generated code, which ``pickle`` cannot
+send by name; each carries ``qv_reduce``, how to make it again without its probes
+(it was proven where it was built), so that a pipeline built in another process (a
+SIGHUP reload, :mod:`gateway.daemon.reload`) can be handed over whole.
 """
 
 from __future__ import annotations
 
+import marshal
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from types import FunctionType
 from typing import Any
 
 import can
@@ -48,7 +55,21 @@ def _cantools_values(message: Message, names: Sequence[str]) -> Unpack:
         d = decode(bytes(data), decode_choices=False, scaling=True, allow_excess=False)
         return [d.get(n) for n in names]  # type: ignore[union-attr]
 
-    return values
+    return _rebuilt_by(values, _cantools_values, message, tuple(names))
+
+
+def _rebuilt_by(fn: Any, maker: Callable[..., Any], *args: Any) -> Any:
+    """``fn``, marked as made again by ``maker(*args)`` when pickled (``qv_reduce``)."""
+    fn.qv_reduce = (maker, args)
+    return fn
+
+
+def _unpacker_from(code: bytes, consts: dict[str, Any]) -> Unpack:
+    """The generated unpacker of :func:`signal_unpacker` from its compiled code (marshal:
+    the same interpreter at both ends; compiling the source again cost 0.2 ms a message),
+    unproven: it was proven on its probes where it was generated."""
+    fn = FunctionType(marshal.loads(code), {"_from": int.from_bytes, **consts}, "unpack")
+    return _rebuilt_by(fn, _unpacker_from, code, consts)
 
 
 def decode_probes(length: int, seed: int = 20240521) -> list[bytes]:
@@ -122,8 +143,10 @@ def signal_unpacker(message: Message, names: Sequence[str]) -> Unpack | None:
         src = (
             "def unpack(data):\n" + "\n".join(head + lines) + f"\n    return ({', '.join(outs)},)\n"
         )
+        consts = {k: v for k, v in env.items() if k != "_from"}
         exec(src, env)  # only numbers of our own are in the source
-        fast: Unpack = env["unpack"]
+        code = marshal.dumps(env["unpack"].__code__)
+        fast: Unpack = _rebuilt_by(env["unpack"], _unpacker_from, code, consts)
         slow = _cantools_values(message, names)
         for probe in decode_probes(length):
             try:
@@ -176,26 +199,38 @@ def compiled_packer(message: Message, probes: Sequence[Mapping[str, Any]]) -> Pa
     (what ``cantools.database.utils.encode_data`` does after its conversion loop).
     """
 
-    def slow(d: Mapping[str, Any]) -> bytes:
-        return message.encode(dict(d), scaling=False, strict=False)
-
-    codecs = getattr(message, "_codecs", None)
+    slow = _encoder(message)
     try:
-        formats = codecs["formats"]  # type: ignore[index]
-        if codecs["multiplexers"]:  # type: ignore[index]
+        if message._codecs["multiplexers"]:  # type: ignore[index]
             return slow
-        big, little, length = formats.big_endian, formats.little_endian, message.length
-
-        def fast(d: Mapping[str, Any]) -> bytes:
-            u = int.from_bytes(big.pack(d), "big") | int.from_bytes(little.pack(d), "little")
-            return u.to_bytes(length, "big")
-
+        fast = _compiled(message)
         for probe in probes:
             if fast(probe) != slow(probe):
                 return slow
         return fast
     except Exception:  # cantools internals changed: stay on the public API
         return slow
+
+
+def _encoder(message: Message) -> Pack:
+    """``Message.encode`` of raw values (the public path of :func:`compiled_packer`)."""
+
+    def slow(d: Mapping[str, Any]) -> bytes:
+        return message.encode(dict(d), scaling=False, strict=False)
+
+    return _rebuilt_by(slow, _encoder, message)
+
+
+def _compiled(message: Message) -> Pack:
+    """The packer on cantools' compiled formats (:func:`compiled_packer` proves it)."""
+    formats = message._codecs["formats"]  # type: ignore[index]
+    big, little, length = formats.big_endian, formats.little_endian, message.length
+
+    def fast(d: Mapping[str, Any]) -> bytes:
+        u = int.from_bytes(big.pack(d), "big") | int.from_bytes(little.pack(d), "little")
+        return u.to_bytes(length, "big")
+
+    return _rebuilt_by(fast, _compiled, message)
 
 
 def positional_frames_work() -> bool:

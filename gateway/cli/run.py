@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from gateway.core.reset import ResetInbox
-    from gateway.daemon import builder, rt
+    from gateway.daemon import builder, reload, rt
     from gateway.daemon.loop import Loop
     from gateway.daemon.sdnotify import SdNotify
 
@@ -118,6 +118,9 @@ def _run(args: argparse.Namespace) -> int:
         if record is not None:
             record.close()
         raise
+    # the fork server SIGHUP reloads are made by: started before the real-time settings,
+    # so that it and its children run at normal priority without the locked memory
+    reload.prepare()
     rt.apply(
         config.realtime.priority,
         config.realtime.lock_memory,
@@ -139,7 +142,13 @@ def _run(args: argparse.Namespace) -> int:
         bus,
         record=record,
         notifier=notifier,
-        reloader=builder.reloader(args.config, config, warned=warned, **overrides),
+        reloader=reload.Reloader(
+            args.config,
+            warned=warned,
+            timeout_s=config.reload.timeout_s,
+            memory_mb=config.reload.memory_mb,
+            **overrides,
+        ),
         resets=inbox,
     )
     loop.install_signal_handlers()

@@ -30,9 +30,11 @@ business. This shell adds what needs a real clock and real I/O:
   touches that socket;
 * control by flags, so that signal handlers and tests share one path:
   :meth:`Loop.request_stop` (SIGTERM, SIGINT: stop after the current slot) and
-  :meth:`Loop.request_reload` (SIGHUP: the config is read and checked in a
-  helper thread, and swapped in after a step; a bad one is logged in one line
-  and the running one goes on);
+  :meth:`Loop.request_reload` (SIGHUP: the config is read, checked and built in
+  a child process, :mod:`gateway.daemon.reload`, and handed over piece by piece
+  in the time the slots leave after their steps, then swapped in after a step;
+  a bad one, or one not built within its time bound, is logged in one line and
+  the running one goes on);
 * ``gc.freeze()`` after start-up and after a reload (``freeze_gc``): everything
   alive then is never scanned again, so a full collection cannot land in a
   slot (docs/benchmarks.md has the figures).
@@ -62,13 +64,20 @@ from gateway.core.stepper import LoopSettings, Step, Stepper, StepStats
 from gateway.daemon import rt
 from gateway.daemon.builder import Gateway
 from gateway.daemon.record_writer import RecordWriter
+from gateway.daemon.reload import Handover, Job, Outcome, Reloader
 from gateway.daemon.sdnotify import SdNotify
-from gateway.errors import QuadvoteError
 
 log = logging.getLogger(__name__)
 
-#: the GIL switch interval while a reload parses in its thread (default 5 ms)
+#: the GIL switch interval while a reload's helper thread starts its child process
+#: (Python code of multiprocessing's; the default is 5 ms)
 RELOAD_SWITCH_INTERVAL_S = 0.0005
+
+#: of each slot, at most this fraction goes to a reload's hand-over (frame mode's steps
+#: on the next frames must not wait behind it for long)
+HANDOVER_SHARE = 0.25
+#: the time left in a slot a swap needs before the first one is measured
+SWAP_RESERVE_S = 0.001
 
 #: how many per-cycle samples (lateness, latency, cpu) the statistics keep
 SAMPLE_WINDOW = 1 << 17
@@ -152,7 +161,7 @@ class Loop:
         *,
         record: RecordWriter | None = None,
         notifier: SdNotify | None = None,
-        reloader: Callable[[], Gateway] | None = None,
+        reloader: Reloader | None = None,
         clock: Clock = MONOTONIC,
         after_slot: Callable[[Loop], None] | None = None,
         resets: ResetInbox | None = None,
@@ -169,9 +178,9 @@ class Loop:
         self.stepper = Stepper(pipeline, settings, stats=self.stats, resets=resets)
         self._stop = threading.Event()
         self._reload_requested = False
-        self._reload_thread: threading.Thread | None = None
-        self._reload_result: Gateway | None = None
-        self._reload_error: str | None = None
+        self._reload_job: Job | None = None  # a child process at work
+        self._handover: Handover | None = None  # its gateway coming over
+        self._swap_s = SWAP_RESERVE_S  # what the newest swap took (real seconds)
         self._switch_interval = sys.getswitchinterval()
         self.running = threading.Event()  # set once the first slot has begun
         #: the slot grid's origin on the loop's clock: slot k ends at started_at + (k+1) * period
@@ -301,6 +310,7 @@ class Loop:
                     self._check_rate(done)
         finally:
             self.running.clear()
+            self._end_reload()
             if self._frozen:
                 gc.unfreeze()
                 self._frozen = False
@@ -390,12 +400,17 @@ class Loop:
         if self.bus.connected and not self._was_connected:
             self._was_connected = True
             self._record_log("bus_restored", f"{self.bus.name}: reconnected", now)
-        if self._reload_requested and self._reload_thread is None:
-            self._reload_requested = False
+        if self._reload_requested and self._reload_job is None and self._handover is None:
+            self._reload_requested = False  # a SIGHUP meanwhile: one more reload after it
             self._start_reload()
-        if self._reload_thread is not None and not self._reload_thread.is_alive():
-            self._reload_thread = None
-            self._finish_reload(now)
+        job = self._reload_job
+        if job is not None and job.done():
+            self._reload_job = None
+            sys.setswitchinterval(self._switch_interval)
+            assert job.outcome is not None
+            self._answered(job.outcome, now)
+        if self._handover is not None:
+            self._hand_over(now)
 
     # -- the rate check -------------------------------------------------------------------
     def _start_rate_check(self, now: float) -> None:
@@ -429,58 +444,108 @@ class Loop:
             log.warning("reload requested, but this loop has no config file to reload")
             return
         self.notifier.reloading()
-        reloader = self.reloader
-
-        def work() -> None:
-            rt.normal_scheduling()
-            try:
-                self._reload_result = reloader()
-            except QuadvoteError as exc:
-                self._reload_error = str(exc)
-            except Exception as exc:  # a bug must not end the running gateway
-                self._reload_error = f"{type(exc).__name__}: {exc}"
-
-        self._reload_result, self._reload_error = None, None
-        # the parser holds the GIL; hand it back to the loop often while it runs
+        # the helper thread runs multiprocessing's Python code to start the child: hand
+        # the interpreter back to the loop often meanwhile
         self._switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(min(self._switch_interval, RELOAD_SWITCH_INTERVAL_S))
-        # and no garbage collection meanwhile: the parse allocates enough to set one
-        # off, and a collection holds the GIL for its whole length (a gap in the output
-        # frames on a slow CPU: docs/benchmarks.md); the loop's own
-        # garbage is freed by reference counts, and the swap freezes what survives
+        self._reload_job = self.reloader.start()
+
+    def _answered(self, outcome: Outcome, now: float) -> None:
+        """The child's answer: an error (or a time bound passed), or a gateway to take over."""
+        if outcome.payload is None:
+            self._reject(outcome.error or "reload failed", now, outcome.abandoned)
+            return
+        for line in outcome.warnings:
+            log.warning("%s", line)
+        # no collection while the pieces come over: one would scan them all in a slot; the
+        # loop's own garbage is freed by reference counts, and the swap freezes the rest
         self._gc_enabled = gc.isenabled()
         gc.disable()
-        self._reload_thread = threading.Thread(target=work, name="quadvote-reload", daemon=True)
-        self._reload_thread.start()
+        self._handover = Handover(outcome, now)
+        self._hand_over(now)
 
-    def _finish_reload(self, now: float) -> None:
-        """Swap in the new pipeline right after a step (loop thread), or reject it."""
-        new, error = self._reload_result, self._reload_error
-        self._reload_result = self._reload_error = None
-        sys.setswitchinterval(self._switch_interval)
+    def _reject(self, text: str, now: float, abandoned: bool = False) -> None:
+        self.stats.reload_errors += 1
+        if abandoned:
+            log.warning("reload abandoned, keeping the running config: %s", text)
+        else:
+            log.error("reload rejected, keeping the running config: %s", text)
+        self._record_log("reload_rejected", text, now)
+        self.notifier.ready(self.status_text())
+
+    def _hand_over(self, now: float) -> None:
+        """Right after a step: the reload's pieces that fit in this slot, then the swap."""
+        handover = self._handover
+        assert handover is not None
+        clock, settings = self.clock, self.settings
+        slot_end = self.stepper.deadline + settings.period_s
+        share = HANDOVER_SHARE * settings.period_s / clock.speed
+        mark = time.perf_counter()
+
+        def left() -> float:
+            spent = time.perf_counter() - mark
+            return min((slot_end - clock.now()) / clock.speed, share - spent)
+
+        try:
+            new = handover.advance(left, now)
+        except Exception as exc:  # a piece that does not unpickle: said, the old one goes on
+            self._handover = None
+            self._restore_gc()
+            text = f"the reloaded gateway did not come over: {type(exc).__name__}: {exc}"
+            self._reject(text, now)
+            return
+        if new is None:
+            return
+        if left() < 3 * self._swap_s and not handover.stalled(now):
+            return  # the swap in the next slot
+        self._handover = None
+        mark = time.perf_counter()
+        self._swap(new, handover, now)
+        self._swap_s = time.perf_counter() - mark
+
+    def _restore_gc(self) -> None:
         if self._gc_enabled:
             gc.enable()
-        if new is None:
-            self.stats.reload_errors += 1
-            text = error or "reload failed"
-            log.error("reload rejected, keeping the running config: %s", text)
-            self._record_log("reload_rejected", text, now)
-            self.notifier.ready(self.status_text())
-            return
-        old_rate = self.settings.rate_hz
+
+    def _swap(self, new: Gateway, handover: Handover, now: float) -> None:
+        """Swap in the new pipeline right after a step (loop thread)."""
+        old_rate, old_bus = self.settings.rate_hz, self.pipeline.config.bus
         swapped = self.stepper.swap(new.pipeline, new.settings)
         self._freeze_gc(collect=False)  # the new pipeline joins the permanent generation
+        self._restore_gc()
         self.bus.set_filters(self.pipeline.can_filters())
         self.stats.reloads += 1
         if self.settings.rate_hz != old_rate:
             self._start_rate_check(now)
+        if self.reloader is not None:
+            self.reloader.bounds(new.config.reload.timeout_s, new.config.reload.memory_mb)
+        if new.config.bus != old_bus:
+            log.warning("reload: bus settings changed; they take effect at the next restart")
         names = self.pipeline.names
         detail = f"{new.source or 'config'}: {len(names)} variables, state kept for " + (
             "all" if not swapped.fresh else f"{len(swapped.kept)} (new: {', '.join(swapped.fresh)})"
         )
         log.info("reloaded %s", detail)
+        if handover.forced:
+            log.warning(
+                "reload: the hand-over took %.1f ms on the loop's thread, more than the "
+                "slots leave at %g Hz",
+                handover.spent_s * 1e3,
+                self.settings.rate_hz,
+            )
         self._record_log("reload", detail, now)
         self.notifier.ready(self.status_text())
+
+    def _end_reload(self) -> None:
+        """Stopping: a child at work is killed, a hand-over dropped."""
+        job, self._reload_job = self._reload_job, None
+        if job is not None:
+            job.cancel()
+            sys.setswitchinterval(self._switch_interval)
+            log.info("stopping: the reload under way was abandoned")
+        if self._handover is not None:
+            self._handover = None
+            self._restore_gc()
 
     # -- reporting ------------------------------------------------------------------------
     def counters(self) -> dict[str, int]:

@@ -22,6 +22,7 @@ import can
 from gateway.canbus.bus import GatewayBus
 from gateway.daemon import builder
 from gateway.daemon.loop import Loop
+from gateway.daemon.reload import Reloader
 from gateway.files.config import GatewayConfig, load_config
 from gateway.tools.play import Pacer, Player
 from gateway.tools.simulate import ScenarioSpec, Simulation, parse_scenario
@@ -89,9 +90,7 @@ def make_rig(
 def rig_from_file(path: Path, mode: str = "timer", **loop_kwargs: Any) -> Rig:
     """A rig on the config file ``path`` that reloads it as ``quadvote run`` does."""
     rig = make_rig(mode, load_config(path), **loop_kwargs)
-    rig.loop.reloader = builder.reloader(
-        path, rig.config, interface="virtual", channel=rig.channel, mode=mode
-    )
+    rig.loop.reloader = Reloader(path, interface="virtual", channel=rig.channel, mode=mode)
     return rig
 
 

@@ -1,6 +1,6 @@
 """The config's top level and the :class:`GatewayConfig` that holds every section.
 
-Reads ``dbc``, ``bus``, ``rate_hz``, ``mode``, ``realtime``, ``record`` and the
+Reads ``dbc``, ``bus``, ``rate_hz``, ``mode``, ``realtime``, ``reload``, ``record`` and the
 status cadence itself, hands each other section to its own module, and runs the
 checks across sections (a Reset source against the sensor messages, the E2E status
 frame against the protected variables) once they are all read.
@@ -67,6 +67,16 @@ class RealtimeConfig:
 
 
 @dataclass(frozen=True)
+class ReloadConfig:
+    """How a SIGHUP reload is bounded (gateway.daemon.reload): the time its child process
+    has to read, check and build the config, and the memory it may take beyond what it
+    starts with. The running config's bounds apply to the next reload."""
+
+    timeout_s: float = 10.0
+    memory_mb: int = 512
+
+
+@dataclass(frozen=True)
 class GatewayConfig:
     source: str  # the config file (or "<embedded demo>") for messages
     dbc_files: tuple[Path, ...]  # every DBC, in the config's order
@@ -87,6 +97,7 @@ class GatewayConfig:
     #: the second status message (the health frame: the counters the heartbeat has no
     #: room for), sent with the status frame
     health: StatusConfig | None = None
+    reload: ReloadConfig = dataclasses.field(default_factory=ReloadConfig)
 
     @property
     def period_s(self) -> float:
@@ -140,6 +151,7 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
     rate = top.number("rate_hz", gt=0, le=10000)
     mode = top.string("mode", "timer", choices=MODES)
     realtime = _realtime(top)
+    reload = _reload(top)
     record = optional_path(top, "record", base)
     statuses = parse_status(top)
     status = statuses[0] if statuses else None
@@ -185,6 +197,7 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
         reset_policy=reset_policy,
         e2e_status=e2e_status,
         health=statuses[1] if len(statuses) > 1 else None,
+        reload=reload,
     )
 
 
@@ -249,3 +262,11 @@ def _realtime(top: Section) -> RealtimeConfig:
     freeze_gc = s.boolean("freeze_gc", True)
     s.done()
     return RealtimeConfig(priority, lock, cpus, latency, freeze_gc)
+
+
+def _reload(top: Section) -> ReloadConfig:
+    s = top.section("reload", {})
+    timeout_s = s.number("timeout_s", ReloadConfig.timeout_s, gt=0, le=3600)
+    memory_mb = s.integer("memory_mb", ReloadConfig.memory_mb, ge=16, le=1_048_576)
+    s.done()
+    return ReloadConfig(timeout_s, memory_mb)
