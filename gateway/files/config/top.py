@@ -1,9 +1,9 @@
 """The config's top level and the :class:`GatewayConfig` that holds every section.
 
-Reads ``dbc``, ``rate_hz``, ``mode``, ``realtime``, ``record`` and the status cadence
-itself (``bus`` through :mod:`gateway.files.config.buses`), hands each other section
-to its own module, and runs the checks across sections (a Reset source against the
-sensor messages, the E2E status frame against the protected variables, the buses
+Reads ``dbc``, ``rate_hz``, ``mode``, ``realtime``, ``reload``, ``record`` and the status
+cadence itself (``bus`` through :mod:`gateway.files.config.buses`), hands each other
+section to its own module, and runs the checks across sections (a Reset source against
+the sensor messages, the E2E status frame against the protected variables, the buses
 named) once they are all read.
 """
 
@@ -52,6 +52,16 @@ class RealtimeConfig:
 
 
 @dataclass(frozen=True)
+class ReloadConfig:
+    """How a SIGHUP reload is bounded (gateway.daemon.reload): the time its child process
+    has to read, check and build the config, and the memory it may take beyond what it
+    starts with. The running config's bounds apply to the next reload."""
+
+    timeout_s: float = 10.0
+    memory_mb: int = 512
+
+
+@dataclass(frozen=True)
 class GatewayConfig:
     source: str  # the config file (or "<embedded demo>") for messages
     dbc_files: tuple[Path, ...]  # every DBC, in the config's order
@@ -83,6 +93,8 @@ class GatewayConfig:
     @property
     def bus_names(self) -> tuple[str, ...]:
         return tuple(b.name for b in self.buses)
+
+    reload: ReloadConfig = dataclasses.field(default_factory=ReloadConfig)
 
     @property
     def period_s(self) -> float:
@@ -162,6 +174,7 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
     rate = top.number("rate_hz", gt=0, le=10000)
     mode = top.string("mode", "timer", choices=MODES)
     realtime = _realtime(top)
+    reload = _reload(top)
     record = optional_path(top, "record", base)
     statuses = parse_status(top)
     status = statuses[0] if statuses else None
@@ -211,6 +224,7 @@ def parse_config(data: Any, source: str, base: Path) -> GatewayConfig:
         health=statuses[1] if len(statuses) > 1 else None,
         buses=buses,
         bus_status=bus_status,
+        reload=reload,
     )
 
 
@@ -256,3 +270,11 @@ def _realtime(top: Section) -> RealtimeConfig:
     freeze_gc = s.boolean("freeze_gc", True)
     s.done()
     return RealtimeConfig(priority, lock, cpus, latency, freeze_gc)
+
+
+def _reload(top: Section) -> ReloadConfig:
+    s = top.section("reload", {})
+    timeout_s = s.number("timeout_s", ReloadConfig.timeout_s, gt=0, le=3600)
+    memory_mb = s.integer("memory_mb", ReloadConfig.memory_mb, ge=16, le=1_048_576)
+    s.done()
+    return ReloadConfig(timeout_s, memory_mb)
