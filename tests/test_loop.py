@@ -164,9 +164,12 @@ def test_interface_lost_keeps_cycling_and_reconnects() -> None:
     assert gw.stats.disconnects == 1 and gw.stats.reconnects == 1
     assert gw.stats.reconnect_failures >= 1
     outputs = decode_outputs(rig, frames)
-    # the outage starved every sensor: the first outputs after it honestly show it
-    assert outputs[0]["AOA_Quality"] == 0
+    # the outage starved every sensor (every lane timed out, longer than the voter's
+    # re-acquisition time): the voter restarts as at power-on in the first cycle a lane
+    # is heard again and votes the lanes heard at once, instead of holding quality 0
+    # for the healing time (10 s) as before R-D-21
     assert pipeline.stats.timeouts > 0
+    assert outputs[-1]["AOA_Quality"] > 0, outputs
 
 
 def test_sighup_reloads_and_a_bad_config_keeps_the_running_one(
