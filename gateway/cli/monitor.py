@@ -65,7 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from gateway.canbus.dbc import load_checked
+    from gateway.canbus.check import load_checked
     from gateway.errors import QuadvoteError
     from gateway.files.config import load_config
     from gateway.tools.monitor.app import from_bus, from_log, run_json, run_once, run_tui
