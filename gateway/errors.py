@@ -13,7 +13,7 @@ or line, the value.
      +-- BusError             the CAN interface cannot be opened or used
      +-- RecordError          the maintenance record (SQLite) cannot be used
      +-- LocalResetError      the local Reset socket (quadvote reset) cannot be set up or reached
-     +-- FleetError           a Dask cluster for a sweep cannot be had or used
+     +-- FleetError           a Dask cluster for a sweep or a fleet replay cannot be had or used
 """
 
 from __future__ import annotations
@@ -52,4 +52,5 @@ class LocalResetError(QuadvoteError):
 
 
 class FleetError(QuadvoteError):
-    """A Dask cluster for a sweep cannot be used (the extra missing, unreachable, mismatched)."""
+    """A Dask cluster for a sweep or a fleet replay cannot be used (the extra missing,
+    unreachable, mismatched)."""

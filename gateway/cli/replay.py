@@ -3,6 +3,10 @@
 The same decode, stepping core, bank step and encode as ``quadvote run``, with the
 log's timestamps as the clock: no sleeping, two replays byte-identical. Outputs and
 policies: docs/replay.md. The summary goes to stdout, warnings to stderr.
+
+With ``--each``, ``--workers N`` or ``--scheduler ADDRESS`` the logs are a fleet: each
+is replayed on its own into OUTDIR/NAME, in this process or on Dask, with ``fleet.csv``
+beside them (docs/fleet.md); exit status 1 when some log failed.
 """
 
 from __future__ import annotations
@@ -10,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from gateway.cli.argtypes import add_progress
+from gateway.cli.argtypes import add_progress, whole
 from gateway.cli.argtypes import seconds as _seconds
 
 HELP = "replay recorded CAN logs through the gateway (log time) and write what it voted"
@@ -36,9 +40,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", action="store_true", help="draw the paper's figures as PNG")
     parser.add_argument("--record", metavar="DB", help="append the fault events to this record")
     add_progress(parser)
+    # -- the fleet (docs/fleet.md): each log on its own, here or on Dask -------------------
+    parser.add_argument(
+        "--each",
+        action="store_true",
+        help="replay each log on its own into OUTDIR/NAME, with OUTDIR/fleet.csv",
+    )
+    cluster = parser.add_mutually_exclusive_group()
+    cluster.add_argument(
+        "--workers", type=whole(1), metavar="N", help="--each on a Dask LocalCluster of N processes"
+    )
+    cluster.add_argument(
+        "--scheduler", metavar="ADDRESS", help="--each on the Dask cluster at ADDRESS (tcp://...)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.each or args.workers is not None or args.scheduler is not None:
+        return run_fleet(args)
     from pathlib import Path
 
     from gateway.daemon.builder import load
@@ -98,12 +117,62 @@ def run(args: argparse.Namespace) -> int:
         if record is not None:
             record.close()
     if plotting and trace is not None:
-        from gateway.tools.plot import plot_variable
+        from gateway.tools.plot import plot_replay
 
-        stem = Path(args.output) / output_stem(args.logs)
-        for v, name in enumerate(trace.names):
-            x, t = trace.of(v)
-            plot_variable(summary.outputs[f"csv:{name}"], stem, name, x, t)
+        plot_replay(trace, summary.outputs, Path(args.output) / output_stem(args.logs))
     for line in summary.lines():
         (sys.stderr if line.startswith("warning:") else sys.stdout).write(line + "\n")
+    return 0
+
+
+def run_fleet(args: argparse.Namespace) -> int:
+    """The logs as a fleet: a line per log as it ends, the failures on stderr."""
+    from gateway.errors import InputError
+    from gateway.tools.replay_fleet import LogOutcome, fleet
+
+    if args.record:
+        raise InputError(
+            "--record: a fleet's logs are replayed apart (on Dask, by other processes); "
+            "replay them one at a time to append their events to a record"
+        )
+    plot = args.plot
+    if plot:
+        from gateway.tools import plot as figures
+
+        if not figures.available():
+            print("note: --plot needs matplotlib (pip install 'quadvote[plot]'); "
+                  "everything else is written", file=sys.stderr)  # fmt: skip
+            plot = False
+
+    def done(o: LogOutcome) -> None:
+        if o.error is not None:
+            reason = o.error if o.error.startswith(o.unit.path) else f"{o.unit.path}: {o.error}"
+            print(f"error: {reason}", file=sys.stderr)
+            return
+        s = o.summary or {}
+        below = sum((s.get("quality_below_4_s") or {}).values())
+        print(f"{o.unit.name}: {s.get('cycles', 0)} cycles, {s.get('frames_in', 0)} frames "
+              f"in, {s.get('events', 0)} fault events, {below:.2f} s below quality 4")  # fmt: skip
+
+    result = fleet(
+        args.config,
+        args.logs,
+        args.output,
+        mode=args.mode,
+        fmt=args.format,
+        channel=args.channel,
+        start=args.start,
+        stop=args.stop,
+        plot=plot,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=args.progress,
+        on_done=done,
+    )
+    n, failed = len(result.outcomes), len(result.failed)
+    print(f"replayed {n - failed} of {n} logs in {result.seconds:.1f} s: "
+          f"{result.outputs['fleet']}")  # fmt: skip
+    if failed:
+        print(f"error: {failed} of {n} logs failed; fleet.csv gives the reasons", file=sys.stderr)
+        return 1
     return 0

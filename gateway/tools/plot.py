@@ -155,3 +155,55 @@ class InputTrace:
     def of(self, v: int) -> tuple[np.ndarray, np.ndarray]:
         x = np.array([row[v] for row in self.values]).reshape(-1, 4)
         return x, np.array(self.t)
+
+
+def plot_replay(trace: InputTrace, outputs: dict[str, str], out_stem: str | Path) -> list[Path]:
+    """Every variable's figures of one replay (``outputs``: its summary's files)."""
+    written: list[Path] = []
+    for v, name in enumerate(trace.names):
+        x, t = trace.of(v)
+        written += plot_variable(outputs[f"csv:{name}"], out_stem, name, x, t)
+    return written
+
+
+#: the logs a fleet's figure shows at most (the worst ones)
+FLEET_SHOWN = 40
+
+
+def plot_fleet(
+    path: str | Path, logs: Sequence[str], below: Sequence[dict[str, float]], title: str
+) -> int:
+    """The fleet's logs ranked by their time below quality 4, the worst on top, each bar
+    split by variable (``below[i]``: log i's seconds per variable); returns the logs shown.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from gateway.files.logs.write import atomic_output
+
+    totals = [sum(b.values()) for b in below]
+    order = sorted(range(len(logs)), key=lambda i: (-totals[i], i))[:FLEET_SHOWN]
+    names = list(dict.fromkeys(n for b in below for n in b))  # the config's order
+    fig, ax = plt.subplots(figsize=(10, 1.6 + 0.32 * max(1, len(order))))
+    cmap = plt.get_cmap("tab20")
+    rows = list(range(len(order)))[::-1]  # the worst at the top
+    left = np.zeros(len(order))
+    for k, name in enumerate(names):
+        width = np.array([below[i].get(name, 0.0) for i in order])
+        if width.any():
+            ax.barh(rows, width, left=left, color=cmap(k % 20), label=name, height=0.7)
+        left += width
+    ax.set_yticks(rows, [logs[i] for i in order], fontsize=8)
+    ax.set_xlabel("time below quality 4 (s), added up over the variables")
+    more = len(logs) - len(order)
+    ax.set_title(title + (f" (the {len(order)} worst of {len(logs)})" if more else ""))
+    ax.grid(axis="x", alpha=0.3)
+    if names and left.any():
+        ax.legend(loc="lower right", fontsize=7, ncol=2)
+    fig.tight_layout()
+    with atomic_output(Path(path), binary=True) as f:
+        fig.savefig(f, format="png", dpi=110)
+    plt.close(fig)
+    return len(order)

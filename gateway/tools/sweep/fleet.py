@@ -5,110 +5,27 @@ imports it until a cluster is asked for, so the single-process sweep never needs
 Each unit (one log times one block of sets, :mod:`gateway.tools.sweep.engine`) is one task
 running :func:`gateway.tools.sweep.engine.run_unit` on a worker; the worker reads the config
 and the log from their paths, which every worker must see (a shared file system), and
-sends back only the unit's small result table. A worker lost mid-task (killed, out
-of memory, its machine gone) is Dask's to handle: the scheduler runs the task again
-on another worker, and since a unit is a pure function of its inputs the result is
-the same. docs/fleet.md tells how to start a cluster.
+sends back only the unit's small result table. Starting the cluster, checking its
+workers and hearing back from the tasks is :mod:`gateway.tools.cluster`, which the fleet
+replay shares; a worker lost mid-task is run again by Dask with the same result.
+docs/fleet.md tells how to start a cluster.
 """
 
 from __future__ import annotations
 
-import contextlib
-import logging
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from gateway import __version__
-from gateway.errors import ConfigError, FleetError, InputError
+from gateway.tools.cluster import (
+    CONNECT_TIMEOUT_S,
+    EXTRA,
+    check_workers,
+    cluster,
+    run_tasks,
+    worker_memory,
+    worker_threads,
+)
 from gateway.tools.sweep.engine import Outcome, SweepSpec, Unit, run_unit
-
-EXTRA = "pip install 'quadvote[fleet]'"
-#: seconds to wait for a scheduler, and for the workers of a LocalCluster
-CONNECT_TIMEOUT_S = 30
-
-
-def _distributed() -> Any:
-    try:
-        import distributed
-    except ImportError:
-        raise FleetError(
-            f"--workers and --scheduler run the sweep on Dask, which is not installed ({EXTRA})"
-        ) from None
-    return distributed
-
-
-def _worker_version() -> str:
-    return __version__
-
-
-@contextlib.contextmanager
-def cluster(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
-    """A Dask client: on a LocalCluster of ``workers`` processes (one thread each, on
-    loopback), or connected to the scheduler at ``scheduler``; closed at the end."""
-    distributed = _distributed()
-    local = None
-    if scheduler is None:
-        if workers is None or workers < 1:
-            raise FleetError(f"--workers must be 1 or more (got {workers})")
-        local = distributed.LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
-        address = local.scheduler_address
-    else:
-        address = scheduler
-    try:
-        try:
-            client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S)
-        except (OSError, TimeoutError) as exc:
-            raise FleetError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
-        with client:
-            if local is not None:
-                client.wait_for_workers(workers, timeout=CONNECT_TIMEOUT_S)
-            check_workers(client)
-            yield client
-    finally:
-        if local is not None:
-            local.close()
-
-
-def check_workers(client: Any) -> None:
-    """Every worker must run this quadvote: another version steps other voters."""
-    try:
-        versions = client.run(_worker_version)
-    except Exception as exc:  # a worker without quadvote cannot unpickle the function
-        raise FleetError(
-            f"the Dask workers cannot run quadvote ({type(exc).__name__}: {exc}); install "
-            f"quadvote {__version__} on every worker ({EXTRA})"
-        ) from None
-    if not versions:
-        raise FleetError("the Dask cluster has no workers")
-    for address, version in sorted(versions.items()):
-        if version != __version__:
-            raise FleetError(
-                f"Dask worker {address} runs quadvote {version}, this sweep {__version__}"
-            )
-
-
-def worker_memory(client: Any) -> int | None:
-    """The smallest memory limit of one worker thread (bytes), None if unknown."""
-    info = client.scheduler_info()
-    limits = []
-    for w in info.get("workers", {}).values():
-        limit = w.get("memory_limit") or 0
-        threads = max(1, int(w.get("nthreads") or 1))
-        if limit:
-            limits.append(int(limit) // threads)
-    return min(limits) if limits else None
-
-
-def worker_threads(client: Any) -> int:
-    info = client.scheduler_info()
-    return sum(int(w.get("nthreads") or 1) for w in info.get("workers", {}).values()) or 1
 
 
 def run_dask(
@@ -120,33 +37,19 @@ def run_dask(
     """Every unit as a task; outcomes in the order they finish. A unit that raised a
     quadvote error, or whose workers kept dying under it (Dask's KilledWorker after
     its allowed failures), is an outcome with that exception."""
-    distributed = _distributed()
-    futures = {}
-    for unit in units:
-        future = client.submit(
-            run_unit,
-            spec,
-            unit,
-            key=f"quadvote-sweep-{unit.log}-{unit.block}-{id(spec):x}",
-            pure=False,
-            retries=0,
-        )
-        futures[future] = unit
-    for future in distributed.as_completed(futures):
-        unit = futures[future]
-        try:
-            result = future.result()
-        except (InputError, ConfigError, OSError) as exc:
-            yield unit, exc
-        except distributed.client.FutureCancelledError as exc:
-            yield unit, FleetError(f"{unit.path}: the task was cancelled ({exc})")
-        except distributed.KilledWorker as exc:
-            yield unit, FleetError(f"{unit.path}: the workers running it kept dying ({exc})")
-        else:
-            if progress is not None:
-                progress(1)
-            yield unit, result
-        future.release()
+
+    def key(unit: Unit) -> str:
+        return f"quadvote-sweep-{unit.log}-{unit.block}-{id(spec):x}"
+
+    yield from run_tasks(client, run_unit, spec, units, key, progress)
 
 
-__all__ = ["EXTRA", "check_workers", "cluster", "run_dask", "worker_memory", "worker_threads"]
+__all__ = [
+    "CONNECT_TIMEOUT_S",
+    "EXTRA",
+    "check_workers",
+    "cluster",
+    "run_dask",
+    "worker_memory",
+    "worker_threads",
+]

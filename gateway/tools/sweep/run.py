@@ -19,7 +19,6 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -30,6 +29,7 @@ import numpy as np
 
 from gateway.errors import ConfigError, InputError, QuadvoteError
 from gateway.files.logs.write import atomic_output
+from gateway.tools.progress import Bar as _Bar
 from gateway.tools.sweep import report
 from gateway.tools.sweep.engine import (
     BLOCK,
@@ -85,32 +85,6 @@ def choose_variable(config: Any, grid: Grid, variable: str | None) -> str:
         where = "--variable" if variable else f"{grid.source}: variable"
         raise ConfigError(f"{where}: no variable {name!r} in {config.source} ({', '.join(names)})")
     return name
-
-
-class _Bar:
-    """A tqdm bar on stderr, off when stderr is not a terminal (or when told)."""
-
-    def __init__(self, enabled: bool | None, unit: str, total: int | None) -> None:
-        self.bar: Any = None
-        if enabled is False or (enabled is None and not sys.stderr.isatty()):
-            return
-        try:
-            from tqdm import tqdm  # type: ignore[import-untyped]
-        except ImportError:  # pragma: no cover - tqdm is a dependency
-            return
-        self.bar = tqdm(total=total, unit=unit, unit_scale=True, file=sys.stderr, leave=False)
-
-    def update(self, n: int) -> None:
-        if self.bar is not None:
-            self.bar.update(n)
-
-    def note(self, text: str) -> None:
-        if self.bar is not None:
-            self.bar.set_postfix_str(text, refresh=False)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 def sweep(
