@@ -9,7 +9,8 @@ paths, which every worker must see (a shared file system), writes the log's outp
 into OUTDIR/NAME itself and sends back only the log's summary and its row of
 ``fleet.csv``. A worker lost mid-log is Dask's to handle: the scheduler runs the log
 again elsewhere, and the files it writes are renamed into place only when complete
-(:func:`gateway.files.logs.write.atomic_output`), so a half-written log is never left.
+(:func:`gateway.files.logs.write.atomic_output`), so a half-written log is never left
+(the temporary files of a killed attempt are removed when the fleet ends).
 
 NAME is the log's stem (its name without the log suffixes, as a single replay names
 its files); a stem already taken by a log before it on the command line gets ``.2``,
@@ -431,6 +432,10 @@ def fleet(
             if on_done is not None:
                 on_done(outcome)
     ordered = [outcomes[u.index] for u in units]
+    for u in units:  # what a worker killed mid-log left: its outputs' temporary files
+        for tmp in Path(u.outdir).glob(f".{output_stem([u.path])}.*.tmp"):
+            with contextlib.suppress(OSError):
+                tmp.unlink()
     outputs = {"fleet": str(out / FLEET_CSV)}
     header = columns(names)
     with atomic_output(outputs["fleet"]) as f:

@@ -1,0 +1,230 @@
+"""The fleet replay: each log replayed on its own gives the files a single replay of it
+gives, byte for byte, in this process and on a Dask LocalCluster; fleet.csv counts what
+the replays wrote; a bad log is a row with its reason; a worker killed mid-log loses
+nothing. Loopback only; each cluster is a few seconds to start."""
+
+from __future__ import annotations
+
+import csv
+import filecmp
+import json
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from kit import BENCH_YAML
+from kit.sims import BIAS_DROPOUT, simulate
+
+from gateway.cli import main
+from gateway.tools.replay_fleet import FLEET_CSV, fleet, out_names
+
+LONG = """
+duration_s: 150
+variables:
+  AOA:
+    truth: {kind: sine, mean: 3.0, amplitude: 0.5, frequency_hz: 0.1}
+    sensors:
+      - faults: [{kind: oscillation, start_s: 20, end_s: 26, amplitude: 1.5, rad_s: 15.0}]
+      - faults: [{kind: bias, start_s: 5, end_s: 15, value: 2.5}]
+      - faults: [{kind: invalid, start_s: 30, end_s: 31}]
+      - faults: [{kind: stuck, start_s: 33}]
+"""
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fleet-replay-logs")
+    bias = simulate(d, "bias", BIAS_DROPOUT)
+    (d / "again").mkdir()
+    same_stem = simulate(d / "again", "bias", BIAS_DROPOUT.replace("value: 2.5", "value: 4.0"))
+    bad = d / "broken.blf"
+    data = bias.read_bytes()
+    bad.write_bytes(data[:200] + b"\x00" * 64 + data[264:])  # a damaged container
+    return {
+        "bias": bias,
+        "same_stem": same_stem,
+        "bad": bad,
+        "plain": simulate(d, "plain", BIAS_DROPOUT, fmt="asc", truth=False),
+    }
+
+
+def _single(log: Path, outdir: Path) -> None:
+    assert main(["replay", str(log), "-c", str(BENCH_YAML), "-o", str(outdir)]) == 0
+
+
+def _same_tree(a: Path, b: Path) -> None:
+    names = sorted(p.name for p in a.iterdir())
+    assert names == sorted(p.name for p in b.iterdir())
+    assert any(n.endswith(".summary.json") for n in names)
+    for n in names:
+        assert filecmp.cmp(a / n, b / n, shallow=False), n
+
+
+def _rows(path: Path) -> dict[str, dict[str, str]]:
+    with open(path, newline="") as f:
+        return {r["dir"]: r for r in csv.DictReader(f)}
+
+
+def test_each_log_alone_equals_its_single_replay_here_and_on_a_local_cluster(
+    tmp_path, logs, capsys
+):
+    """The summaries name their files by path: every run writes to OUT, which is moved
+    aside before the next run."""
+    order = [logs["bias"], logs["bad"], logs["same_stem"], logs["plain"]]
+    out = tmp_path / "out"
+    kept = [(logs["bias"], "bias"), (logs["same_stem"], "bias.2"), (logs["plain"], "plain")]
+    for log, name in kept:
+        _single(log, out / name)
+    out.rename(tmp_path / "single")
+    args = [str(p) for p in order] + ["-c", str(BENCH_YAML), "-o", str(out)]
+    assert main(["replay", *args, "--each"]) == 1
+    here_out, here_err = capsys.readouterr()
+    out.rename(tmp_path / "here")
+    assert main(["replay", *args, "--workers", "2"]) == 1
+    _, dask_err = capsys.readouterr()
+    out.rename(tmp_path / "dask")
+    for err in (here_err, dask_err):
+        assert f"error: {logs['bad']}: byte 144: corrupt BLF container" in err
+        assert "error: 1 of 4 logs failed; fleet.csv gives the reasons" in err
+    assert "replayed 3 of 4 logs" in here_out
+    # the same stem twice: the second log gets bias.2, its files keep the stem
+    assert sorted(p.name for p in (tmp_path / "here").iterdir()) == [
+        "bias", "bias.2", FLEET_CSV, "plain",
+    ]  # fmt: skip
+    for _, name in kept:
+        _same_tree(tmp_path / "single" / name, tmp_path / "here" / name)
+        _same_tree(tmp_path / "single" / name, tmp_path / "dask" / name)
+    here = (tmp_path / "here" / FLEET_CSV).read_bytes()
+    assert here == (tmp_path / "dask" / FLEET_CSV).read_bytes()
+    rows = _rows(tmp_path / "here" / FLEET_CSV)
+    assert [r["status"] for r in rows.values()] == ["ok", "failed", "ok", "ok"]
+    assert rows["broken"]["error"].startswith(f"{logs['bad']}: byte 144: corrupt BLF")
+    assert rows["broken"]["cycles"] == ""
+    assert rows["bias.2"]["log"] == str(logs["same_stem"])
+
+
+def test_the_row_counts_what_the_replay_wrote(tmp_path, logs):
+    """BIAS_DROPOUT: a bias on sensor 2 (a miscompare, sensor 2 out of the vote) and a
+    dropout on sensor 4 (its frames stop: lost); sensors 1 and 3 stay clean."""
+    result = fleet(BENCH_YAML, [logs["bias"]], tmp_path)
+    row = _rows(tmp_path / FLEET_CSV)["bias"]
+    summary = json.loads((tmp_path / "bias" / "bias.summary.json").read_text())
+    assert result.outcomes[0].summary == summary
+    assert row["cycles"] == str(summary["cycles"]) == "1200"
+    assert row["frames"] == "4700" and row["format"] == "blf"
+    assert row["AOA.s2.miscompare"] == "1"
+    assert row["AOA.s2.valid"] == "1"
+    assert row["AOA.s4.valid"] == "1"
+    for s in (1, 3):
+        assert all(row[f"AOA.s{s}.{k}"] == "0" for k in ("valid", "miscompare", "range", "osc"))
+    assert row["resets_applied"] == row["resets_refused"] == row["e2e_failures"] == "0"
+    assert int(row["AOA.faults"]) >= 3
+    # time at quality: every cycle but the last at one quality; below 4 as the stepper counts
+    q = [float(row[f"AOA.q{k}_s"]) for k in range(5)]
+    assert sum(q) == pytest.approx((1200 - 1) / 100, abs=0.002)
+    assert sum(q[:4]) == pytest.approx(float(row["AOA.below4_s"]), abs=0.002)
+    assert float(row["AOA.below4_s"]) == pytest.approx(
+        summary["quality_below_4_s"]["AOA"], abs=5e-4
+    )
+    assert q[4] > 0 and sum(q[:4]) > 0
+    # a variable none of whose sensors is in the log: below 4 the whole time, no fault declared
+    assert float(row["PITCH_RATE.q0_s"]) == pytest.approx(11.99, abs=0.002)
+
+
+def test_output_directory_names_keep_the_stem_and_number_the_repeats():
+    assert out_names(["a/x.blf", "b/x.asc", "x.2.log", "c/x.blf.gz", "y.blf"]) == [
+        "x", "x.2", "x.2.2", "x.3", "y",
+    ]  # fmt: skip
+
+
+def test_plot_ranks_the_logs(tmp_path, logs):
+    pytest.importorskip("matplotlib")
+    result = fleet(BENCH_YAML, [logs["bias"], logs["plain"]], tmp_path, plot=True)
+    assert Path(result.outputs["plot"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "bias" / "bias.AOA.validity.png").exists()  # each log's own figures
+
+
+def test_bad_cluster_options_are_one_line_errors(tmp_path, logs, capsys):
+    base = ["replay", str(logs["bias"]), "-c", str(BENCH_YAML), "-o", str(tmp_path)]
+    assert main([*base, "--scheduler", "nowhere"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "error: --scheduler 'nowhere': not a Dask scheduler address (missing port number in "
+        "address 'nowhere'; for example tcp://head:8786)"
+    ]
+    assert main([*base, "--scheduler", "http://head:8786"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --scheduler 'http://head:8786': not a")
+    assert main([*base, "--workers", "2", "--record", str(tmp_path / "r.db")]) == 2
+    assert capsys.readouterr().err.startswith("error: --record: a fleet's logs are replayed")
+    with pytest.raises(SystemExit):
+        main([*base, "--workers", "0"])
+    assert "argument --workers: must be 1 or more (got '0')" in capsys.readouterr().err
+    assert not (tmp_path / FLEET_CSV).exists()
+
+
+def test_one_log_without_a_fleet_option_keeps_the_single_replay_layout(tmp_path, logs):
+    _single(logs["bias"], tmp_path)
+    assert (tmp_path / "bias.summary.json").exists()
+    assert not (tmp_path / FLEET_CSV).exists() and not (tmp_path / "bias").exists()
+
+
+def _returned(dask_scheduler):  # runs on the scheduler
+    """Fleet tasks that went back from processing (their worker was lost under them)."""
+    return [
+        str(key)
+        for key, start, finish, *_ in dask_scheduler.transition_log
+        if str(key).startswith("quadvote-replay") and start == "processing"
+        and finish in ("released", "waiting", "no-worker")
+    ]  # fmt: skip
+
+
+@pytest.mark.realtime
+def test_a_worker_killed_mid_log_is_retried_with_the_same_files(tmp_path, logs):
+    distributed = pytest.importorskip("distributed")
+    long = simulate(tmp_path, "long", LONG, truth=False)
+    _single(long, tmp_path / "dask" / "long")
+    (tmp_path / "dask").rename(tmp_path / "single")
+    cluster = distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+        dashboard_address=None, silence_logs=50,
+    )  # fmt: skip
+    try:
+        with distributed.Client(cluster.scheduler_address) as client:
+            client.wait_for_workers(2, timeout=60)
+            pids = client.run(os.getpid)
+            outcome: dict[str, object] = {}
+
+            def run() -> None:
+                try:
+                    outcome["result"] = fleet(
+                        BENCH_YAML, [long], tmp_path / "dask", scheduler=cluster.scheduler_address
+                    )
+                except BaseException as exc:  # reported below
+                    outcome["error"] = exc
+
+            thread = threading.Thread(target=run)
+            thread.start()
+            victim = None
+            deadline = time.monotonic() + 120
+            while victim is None and time.monotonic() < deadline and thread.is_alive():
+                busy = sorted(w for w, keys in client.processing().items() if keys)
+                if busy:  # the log's replay: seconds of work on a 150 s log
+                    time.sleep(0.5)  # well into it: its output files are open
+                    victim = busy[0]
+                    os.kill(pids[victim], signal.SIGKILL)
+                else:
+                    time.sleep(0.01)
+            thread.join(timeout=300)
+            assert not thread.is_alive()
+            assert "error" not in outcome, outcome.get("error")
+            assert victim is not None, "no log was ever seen running"
+            assert client.run_on_scheduler(_returned), "no log was running on the victim"
+    finally:
+        cluster.close()
+    result = outcome["result"]
+    assert not result.failed
+    _same_tree(tmp_path / "single" / "long", tmp_path / "dask" / "long")
