@@ -8,30 +8,15 @@ from __future__ import annotations
 import csv
 import filecmp
 import json
-import os
-import signal
-import threading
-import time
 from pathlib import Path
 
 import pytest
 from kit import BENCH_YAML
+from kit.dask import faulty_aoa, kill_a_busy_worker, local_cluster, returned
 from kit.sims import BIAS_DROPOUT, simulate
 
 from gateway.cli import main
 from gateway.tools.replay_fleet import FLEET_CSV, fleet, out_names
-
-LONG = """
-duration_s: 150
-variables:
-  AOA:
-    truth: {kind: sine, mean: 3.0, amplitude: 0.5, frequency_hz: 0.1}
-    sensors:
-      - faults: [{kind: oscillation, start_s: 20, end_s: 26, amplitude: 1.5, rad_s: 15.0}]
-      - faults: [{kind: bias, start_s: 5, end_s: 15, value: 2.5}]
-      - faults: [{kind: invalid, start_s: 30, end_s: 31}]
-      - faults: [{kind: stuck, start_s: 33}]
-"""
 
 
 @pytest.fixture(scope="module")
@@ -172,59 +157,20 @@ def test_one_log_without_a_fleet_option_keeps_the_single_replay_layout(tmp_path,
     assert not (tmp_path / FLEET_CSV).exists() and not (tmp_path / "bias").exists()
 
 
-def _returned(dask_scheduler):  # runs on the scheduler
-    """Fleet tasks that went back from processing (their worker was lost under them)."""
-    return [
-        str(key)
-        for key, start, finish, *_ in dask_scheduler.transition_log
-        if str(key).startswith("quadvote-replay") and start == "processing"
-        and finish in ("released", "waiting", "no-worker")
-    ]  # fmt: skip
-
-
 @pytest.mark.realtime
-def test_a_worker_killed_mid_log_is_retried_with_the_same_files(tmp_path, logs):
+def test_a_worker_killed_mid_log_is_retried_with_the_same_files(tmp_path):
     distributed = pytest.importorskip("distributed")
-    long = simulate(tmp_path, "long", LONG, truth=False)
+    long = simulate(tmp_path, "long", faulty_aoa(150), truth=False)
     _single(long, tmp_path / "dask" / "long")
     (tmp_path / "dask").rename(tmp_path / "single")
-    cluster = distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-        dashboard_address=None, silence_logs=50,
-    )  # fmt: skip
-    try:
-        with distributed.Client(cluster.scheduler_address) as client:
-            client.wait_for_workers(2, timeout=60)
-            pids = client.run(os.getpid)
-            outcome: dict[str, object] = {}
-
-            def run() -> None:
-                try:
-                    outcome["result"] = fleet(
-                        BENCH_YAML, [long], tmp_path / "dask", scheduler=cluster.scheduler_address
-                    )
-                except BaseException as exc:  # reported below
-                    outcome["error"] = exc
-
-            thread = threading.Thread(target=run)
-            thread.start()
-            victim = None
-            deadline = time.monotonic() + 120
-            while victim is None and time.monotonic() < deadline and thread.is_alive():
-                busy = sorted(w for w, keys in client.processing().items() if keys)
-                if busy:  # the log's replay: seconds of work on a 150 s log
-                    time.sleep(0.5)  # well into it: its output files are open
-                    victim = busy[0]
-                    os.kill(pids[victim], signal.SIGKILL)
-                else:
-                    time.sleep(0.01)
-            thread.join(timeout=300)
-            assert not thread.is_alive()
-            assert "error" not in outcome, outcome.get("error")
-            assert victim is not None, "no log was ever seen running"
-            assert client.run_on_scheduler(_returned), "no log was running on the victim"
-    finally:
-        cluster.close()
-    result = outcome["result"]
+    with local_cluster(distributed) as (cluster, client):
+        result = kill_a_busy_worker(
+            client,
+            lambda: fleet(
+                BENCH_YAML, [long], tmp_path / "dask", scheduler=cluster.scheduler_address
+            ),
+            settle_s=0.5,  # well into the log: its output files are open
+        )
+        assert client.run_on_scheduler(returned("quadvote-replay")), "no log ran on the victim"
     assert not result.failed
     _same_tree(tmp_path / "single" / "long", tmp_path / "dask" / "long")
