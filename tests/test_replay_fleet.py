@@ -129,7 +129,7 @@ def test_plot_ranks_the_logs(tmp_path, logs):
     pytest.importorskip("matplotlib")
     result = fleet(BENCH_YAML, [logs["bias"], logs["plain"]], tmp_path, plot=True)
     assert Path(result.outputs["plot"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert (tmp_path / "bias" / "bias.AOA.validity.png").exists()  # each log's own figures
+    assert (tmp_path / "bias" / "bias.AOA.png").exists()  # each log's own figures
 
 
 def test_bad_cluster_options_are_one_line_errors(tmp_path, logs, capsys):
@@ -138,7 +138,7 @@ def test_bad_cluster_options_are_one_line_errors(tmp_path, logs, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [
         "error: --scheduler 'nowhere': not a Dask scheduler address (missing port number in "
-        "address 'nowhere'; for example tcp://head:8786)"
+        "address 'nowhere'); give tcp://HOST:PORT (the address dask scheduler prints)"
     ]
     assert main([*base, "--scheduler", "http://head:8786"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -149,6 +149,19 @@ def test_bad_cluster_options_are_one_line_errors(tmp_path, logs, capsys):
         main([*base, "--workers", "0"])
     assert "argument --workers: must be 1 or more (got '0')" in capsys.readouterr().err
     assert not (tmp_path / FLEET_CSV).exists()
+
+
+@pytest.mark.parametrize(
+    "option", [["--max-gap", "5"], ["--carry-state"], ["--reset-at", "3"], ["--keep-own-frames"]]
+)
+def test_replay_options_a_fleet_does_not_pass_on_are_refused(tmp_path, logs, capsys, option):
+    """A fleet replays each log with the defaults of these: an option it would drop is a
+    one-line error, never a fleet that silently replays something else."""
+    base = ["replay", str(logs["bias"]), "-c", str(BENCH_YAML), "-o", str(tmp_path), "--each"]
+    assert main([*base, *option]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {option[0]}: not yet with --each"), err
+    assert not any(tmp_path.iterdir())
 
 
 def test_one_log_without_a_fleet_option_keeps_the_single_replay_layout(tmp_path, logs):

@@ -174,6 +174,18 @@ def run_fleet(args: argparse.Namespace) -> int:
             "--record: a fleet's logs are replayed apart (on Dask, by other processes); "
             "replay them one at a time to append their events to a record"
         )
+    for given, flag in (
+        (args.max_gap is not None, "--max-gap"),
+        (args.carry_state, "--carry-state"),
+        (bool(args.reset_at), "--reset-at"),
+        (bool(args.reset_variables), "--reset-variable"),
+        (args.keep_own_frames, "--keep-own-frames"),
+    ):
+        if given:  # a fleet's units replay with the defaults of these, never silently
+            raise InputError(
+                f"{flag}: not yet with --each, --workers or --scheduler (a fleet replays "
+                "each log with the defaults); replay the log alone to use it"
+            )
     plot = args.plot
     if plot:
         from gateway.tools import plot as figures

@@ -93,10 +93,10 @@ def cluster(
             client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:
             raise FleetError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
-        except ValueError as exc:  # no port, an unknown scheme: not an address at all
+        except (ValueError, TypeError) as exc:  # no port, an unknown scheme: no address
             raise FleetError(
-                f"--scheduler {address!r}: not a Dask scheduler address ({exc}; "
-                "for example tcp://head:8786)"
+                f"--scheduler {address!r}: not a Dask scheduler address ({exc}); give "
+                "tcp://HOST:PORT (the address dask scheduler prints)"
             ) from None
         with client:
             if local is not None:
