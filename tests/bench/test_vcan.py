@@ -508,9 +508,12 @@ def test_link_down_and_up_is_one_outage(cfg: tuple[Any, Any], tmp_path: Path) ->
     assert log.count("interface lost") == 1 and log.count("interface back") == 1, log
     kinds = [e.kind for e in read_events(tmp_path / "record.sqlite")]
     assert kinds.count("bus_lost") == 1 and kinds.count("bus_restored") == 1, kinds
-    # honest after the outage: every lane timed out, so the quality is not 4 at once
+    # every lane timed out during the outage: the voter re-acquires them as at power-on
+    # (R-D-21), so the quality is back at 4 within a few steps of the first vote after up,
+    # not after the healing time
     rows = aoa(db, frames, since=t_up)
-    assert rows[0][1]["AOA_Quality"] < 4
+    qualities = [r[1]["AOA_Quality"] for r in rows[:10]]
+    assert 4 in qualities, qualities
     # an outage is not a bus error: QV_BusErrors counts error frames, and there were none
     status = [d for t, d in vk.decode(db, frames, "QV_Status") if t >= t_up]
     assert status[-1]["QV_BusErrors"] == 0, status[-1]
