@@ -10,6 +10,12 @@ alias-bomb and good configs, and a SIGHUP during the daemon's start-up.
 from __future__ import annotations
 
 import array
+import itertools
+import logging
+import os
+import re
+import signal
+import time
 from pathlib import Path
 from types import FunctionType, MappingProxyType
 from typing import Any
@@ -17,10 +23,28 @@ from typing import Any
 import can
 import numpy as np
 import pytest
-from kit import BENCH16_YAML, BENCH_YAML, DATA, ROOT, STEADY, VirtualGateway, bench_dict
+from kit import (
+    BENCH16_YAML,
+    BENCH_YAML,
+    DATA,
+    ROOT,
+    STEADY,
+    VirtualGateway,
+    bench_dict,
+    rate_dict,
+    steady_scenario,
+    unique_channel,
+    wait_for,
+    write_config,
+)
+from kit.worktime import WorkTime
 
 from gateway.daemon import builder, reload
+from gateway.daemon.loop import Loop
+from gateway.daemon.record_writer import RecordWriter
+from gateway.daemon.reload import Reloader
 from gateway.files.config import parse_config
+from gateway.files.record import read_events
 from gateway.tools.simulate import Simulation, load_scenario
 
 SCENARIOS = ROOT / "config" / "scenarios"
@@ -153,3 +177,188 @@ def test_a_handed_over_gateway_votes_as_the_one_built_here(config: Path, scenari
     ]
     events = [[e for s in vg.steps for e in s.result.events] for vg in (fresh, copied)]
     assert events[0] == events[1] and len(events[0]) > 2
+
+
+# ------------------------------------------------------- a hundred SIGHUPs, no slot lost
+
+
+def alias_bomb(levels: int = 9) -> str:
+    """A YAML alias bomb: ``levels`` lists of nine aliases of the list before."""
+    names = "abcdefghijklmnop"[:levels]
+    lines = [f"{names[0]}: &{names[0]} [" + ", ".join(['"lol"'] * 9) + "]"]
+    for prev, name in itertools.pairwise(names):
+        lines.append(f"{name}: &{name} [" + ", ".join([f"*{prev}"] * 9) + "]")
+    return "\n".join(lines) + "\n"
+
+
+def variants(tmp_path: Path, reload_timeout_s: float) -> dict[str, Path]:
+    """The configs a SIGHUP reads, at 20 Hz: two good ones (input timeouts of 3 and 4
+    cycles), a bad one, a good one followed by 50 MB of comments, a 9-level alias bomb
+    in a value."""
+    base = rate_dict(20.0, timeout_cycles=3)
+    base["reload"] = {"timeout_s": reload_timeout_s}
+    other = rate_dict(20.0, timeout_cycles=4)
+    other["reload"] = base["reload"]
+    out = {
+        "good_a": write_config(tmp_path, base, name="good_a.yaml"),
+        "good_b": write_config(tmp_path, other, name="good_b.yaml"),
+        "bad": write_config(tmp_path, {**base, "rate_hz": -5}, name="bad.yaml"),
+    }
+    text = out["good_a"].read_text()
+    out["huge"] = tmp_path / "huge.yaml"
+    with out["huge"].open("w") as f:
+        f.write(text)
+        line = "# " + "x" * 97 + "\n"
+        f.write(line * (50 * 1024 * 1024 // len(line)))
+    out["bomb"] = tmp_path / "bomb.yaml"
+    bombed = re.sub(r"(?m)^rate_hz: .*$", "rate_hz: *i", text)
+    out["bomb"].write_text(alias_bomb() + bombed)
+    return out
+
+
+def point(link: Path, target: Path) -> None:
+    """Make ``link`` the file ``target`` (a symlink swapped in at once)."""
+    tmp = link.with_name(link.name + ".new")
+    tmp.unlink(missing_ok=True)
+    tmp.symlink_to(target)
+    os.replace(tmp, link)
+
+
+def test_a_hundred_sighups_with_bad_huge_bomb_and_good_configs_miss_no_slot(
+    tmp_path: Path, restore_signals: None, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Found by the probes: a config followed by 50 MB of comments made a 448 ms gap between
+    two steps (93 overruns, 152 skipped deadlines), an alias bomb stopped the frames for
+    good (RSS 2.7 GB, SIGTERM ignored). Here the loop votes at 20 Hz on virtual time whose
+    slots cost the real work of the loop's thread (:class:`kit.worktime.WorkTime`), and
+    takes a hundred SIGHUPs of every kind, every third while a reload is under way.
+
+    20 Hz: on this shared 2-core VM the loop's own slots, with no reload at all, were
+    seen to cost up to 9 ms of charged time (time stolen from the VM is not run-queue
+    time), so a 10 ms period would judge the host, not the reload. A reload read in the
+    daemon's thread costs far more than 50 ms: the YAML reader checks the 50 MB text in
+    one C call, holding the interpreter lock."""
+    files = variants(tmp_path, reload_timeout_s=0.5)
+    link = tmp_path / "gw.yaml"
+    point(link, files["good_a"])
+    channel = unique_channel()
+    gw = builder.load(link, interface="virtual", channel=channel, mode="timer")
+    sim = Simulation(steady_scenario(gw.config), gw.config, gw.db)
+    sender = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    clock = WorkTime(sim.spec.start_s, iter(sim.frames()), sender)
+    bus = gw.open_bus(clock)
+    order = ["good_b", "bad", "good_a", "huge", "good_b", "bomb", "good_a", "bad", "good_b"]
+    schedule = [order[i % len(order)] for i in range(100)]
+    sent: list[tuple[int, str, bool]] = []  # (slot, variant, while a reload was under way)
+    timeouts: list[float] = []
+
+    def after_slot(loop: Loop) -> None:
+        slot = loop.stepper.slot
+        timeouts.append(loop.pipeline.config.variables[0].sensors[0].timeout_s)
+        if len(sent) == len(schedule):
+            if not loop.reload_pending:
+                loop.request_stop()
+            return
+        if sent and slot - sent[-1][0] < 40:
+            return
+        busy = loop.reload_pending
+        if busy and len(sent) % 3:
+            return  # two in three wait for the reload under way; every third lands on it
+        name = schedule[len(sent)]
+        point(link, files[name])
+        os.kill(os.getpid(), signal.SIGHUP)
+        sent.append((slot, name, busy))
+
+    reloader = Reloader(link, interface="virtual", channel=channel, mode="timer", timeout_s=0.5)
+    loop = Loop.of(gw, bus, clock=clock, after_slot=after_slot, reloader=reloader)
+    loop.install_signal_handlers()
+    reload.prepare()
+    started = time.monotonic()
+    try:
+        with caplog.at_level(logging.INFO, logger="gateway.daemon.loop"):
+            stats = loop.run(duration=3600.0)
+    finally:
+        bus.shutdown()
+        sender.shutdown()
+    lines = [r.getMessage() for r in caplog.records]
+    abandoned = [m for m in lines if m.startswith("reload abandoned")]
+    rejected = [m for m in lines if m.startswith("reload rejected")]
+    assert time.monotonic() - started < 300
+    assert len(sent) == 100 and sum(busy for *_, busy in sent) >= 10
+    # every kind was read, and answered as it deserves
+    assert stats.reloads >= 20 and len(rejected) >= 10
+    assert any("rate_hz: must be greater than 0 (got -5)" in m for m in rejected)
+    # the huge one and the bomb (or, with bounded reads, their one-line errors)
+    assert len(abandoned) + len(rejected) >= 20
+    assert all("not read and built within reload.timeout_s = 0.5 s" in m for m in abandoned)
+    assert stats.reload_errors == len(rejected) + len(abandoned)
+    assert {0.15, 0.2} <= set(timeouts)  # the good ones were swapped in
+    # and not one slot lost: every deadline stepped, none skipped, no overrun
+    assert stats.missed_deadlines == 0 and stats.overruns == 0, clock.charged_max_s
+    assert stats.steps == stats.slots > 1000
+    assert loop.stepper.quality_below_4_s()["AOA"] == 0.0
+    assert clock.charged_max_s < gw.settings.period_s
+
+
+def test_a_reload_needing_more_memory_than_its_bound_fails_there(tmp_path: Path) -> None:
+    """The alias bomb's value, shown in the error, would take gigabytes (2.7 GB seen in
+    the daemon); its worker stops at reload.memory_mb and says so in one line."""
+    files = variants(tmp_path, reload_timeout_s=60.0)
+    reloader = Reloader(files["bomb"], timeout_s=60.0, memory_mb=64)
+    job = reloader.start()
+    assert job.wait(90.0) and job.outcome is not None
+    assert job.outcome.payload is None and not job.outcome.abandoned
+    assert job.outcome.error == (
+        f"{files['bomb']}: needs more than reload.memory_mb = 64 MB to read and build "
+        "(a YAML alias bomb?)"
+    )
+    reloader.close()
+
+
+def test_pieces_wait_for_a_slot_with_time_for_them_but_not_forever() -> None:
+    gw = builder.load(DATA / "demo.yaml")
+    payload, costs = reload.dumps(gw)
+    handover = reload.Handover(reload.Outcome(payload, costs=costs), since=0.0)
+    assert handover.advance(lambda: 0.0, 0.5) is None and handover.left == len(costs)
+    assert handover.advance(lambda: 0.0, reload.HOLD_MAX_S - 0.01) is None
+    new = handover.advance(lambda: 0.0, reload.HOLD_MAX_S)  # nothing fit for that long
+    assert new is not None and handover.forced and handover.left == 0
+
+
+def test_sigterm_during_a_reload_stops_the_daemon_promptly_with_its_stop_row(
+    tmp_path: Path, restore_signals: None
+) -> None:
+    """Found by the probes: during the alias bomb's reload SIGTERM was ignored and the
+    record got no stop row. Now the worker is killed with its server, at once."""
+    files = variants(tmp_path, reload_timeout_s=60.0)
+    link = tmp_path / "gw.yaml"
+    point(link, files["good_a"])
+    channel = unique_channel()
+    gw = builder.load(link, interface="virtual", channel=channel, mode="timer")
+    clock = WorkTime(0.0)
+    bus = gw.open_bus(clock)
+    record = RecordWriter(tmp_path / "rec.sqlite")
+    asked: list[float] = []
+
+    def after_slot(loop: Loop) -> None:
+        if loop.stepper.slot == 5:
+            point(link, files["bomb"])
+            os.kill(os.getpid(), signal.SIGHUP)
+        elif loop.stepper.slot > 5 and not asked and reloader.server_busy():
+            asked.append(time.monotonic())
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    reloader = Reloader(link, interface="virtual", channel=channel, timeout_s=60.0)
+    loop = Loop.of(gw, bus, clock=clock, after_slot=after_slot, reloader=reloader, record=record)
+    loop.install_signal_handlers()
+    try:
+        stats = loop.run(duration=3600.0)
+        stopped = time.monotonic()
+    finally:
+        bus.shutdown()
+        record.close()
+    assert asked and stopped - asked[0] < 2.0  # the bomb's worker would have run a minute
+    assert stats.reloads == 0 and stats.reload_errors == 0
+    kinds = [r.kind for r in read_events(tmp_path / "rec.sqlite")]
+    assert kinds[0] == "start" and kinds[-1] == "stop" and "reload" not in kinds
+    assert wait_for(lambda: not reloader.server_busy(), 10.0)  # the kill takes a moment

@@ -180,7 +180,7 @@ class Loop:
         self._reload_requested = False
         self._reload_job: Job | None = None  # a child process at work
         self._handover: Handover | None = None  # its gateway coming over
-        self._swap_s = SWAP_RESERVE_S  # what the newest swap took (real seconds)
+        self._swaps_s: deque[float] = deque([SWAP_RESERVE_S], maxlen=5)  # recent swaps
         self._switch_interval = sys.getswitchinterval()
         self.running = threading.Event()  # set once the first slot has begun
         #: the slot grid's origin on the loop's clock: slot k ends at started_at + (k+1) * period
@@ -225,6 +225,13 @@ class Loop:
     @property
     def stopping(self) -> bool:
         return self._stop.is_set()
+
+    @property
+    def reload_pending(self) -> bool:
+        """A reload asked for, at work in the reload server, or coming over."""
+        return (
+            self._reload_requested or self._reload_job is not None or (self._handover is not None)
+        )
 
     def install_signal_handlers(self) -> None:
         """SIGTERM/SIGINT -> request_stop, SIGHUP -> request_reload (main thread only)."""
@@ -303,7 +310,7 @@ class Loop:
                     log.debug(
                         "overrun in slot %d: work ended %.3f ms past the deadline, %d skipped",
                         stepper.slot - missed - 1,
-                        self.clock.real_seconds(done - following) * 1e3,
+                        (done - following) / self.clock.speed * 1e3,
                         missed,
                     )
                 if done >= self._rate_check_at:
@@ -353,7 +360,7 @@ class Loop:
         assert self._overload_since is not None
         b = self.bus.stats
         cycles, shed = b.backlog_slots - self._overload_marks[0], b.shed - self._overload_marks[1]
-        lasted = self.clock.real_seconds(now - self._overload_since)
+        lasted = (now - self._overload_since) / self.clock.speed
         text = (
             f"{self.bus.name}: overload over after {lasted:.1f} s: "
             f"{cycles} cycles with a backlog, {shed} frames shed"
@@ -444,11 +451,11 @@ class Loop:
             log.warning("reload requested, but this loop has no config file to reload")
             return
         self.notifier.reloading()
-        # the helper thread runs multiprocessing's Python code to start the child: hand
-        # the interpreter back to the loop often meanwhile
+        # the reloader's thread runs a little Python to ask the server and read its
+        # answer: hand the interpreter back to the loop often meanwhile
         self._switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(min(self._switch_interval, RELOAD_SWITCH_INTERVAL_S))
-        self._reload_job = self.reloader.start()
+        self._reload_job = self.reloader.start()  # a queue: no wait, no I/O here
 
     def _answered(self, outcome: Outcome, now: float) -> None:
         """The child's answer: an error (or a time bound passed), or a gateway to take over."""
@@ -496,12 +503,13 @@ class Loop:
             return
         if new is None:
             return
-        if left() < 3 * self._swap_s and not handover.stalled(now):
+        swap_s = sorted(self._swaps_s)[len(self._swaps_s) // 2]  # a preempted one aside
+        if left() < 3 * swap_s and not handover.stalled(now):
             return  # the swap in the next slot
         self._handover = None
         mark = time.perf_counter()
         self._swap(new, handover, now)
-        self._swap_s = time.perf_counter() - mark
+        self._swaps_s.append(time.perf_counter() - mark)
 
     def _restore_gc(self) -> None:
         if self._gc_enabled:

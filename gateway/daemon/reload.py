@@ -1,29 +1,32 @@
-"""A SIGHUP reload read, checked and built in a child process, so that it can never take
+"""A SIGHUP reload read, checked and built in another process, so that it can never take
 a slot from the loop.
 
 A reload parsed in a thread of the daemon shared the interpreter lock with the loop:
 a valid config followed by 50 MB of comments made a gap of 448 ms between two steps,
 a YAML alias bomb held the lock until the host ran out of memory (SIGTERM ignored,
 no stop row), and on a CPU-starved guest a plain SIGHUP lost slots whenever the
-parsing thread was preempted while it held the lock. So the whole reload runs in a
-child process made by a fork server started with the daemon (before its real-time
-settings: the child runs at normal priority, with none of the daemon's locked memory):
+parsing thread was preempted while it held the lock. So the whole reload runs
+elsewhere:
 
-* the child reads the file, checks it against its DBC and builds the gateway
-  (:func:`gateway.daemon.builder.load`, the same code as at start), with its
-  address space bounded (``RLIMIT_AS``: what it has when it starts plus
+* the **reload server**, a process of its own started with the daemon (before its
+  real-time settings: it runs at normal priority, with none of the daemon's locked
+  memory), has imported the gateway once; each reload is a fork of it, a *worker*;
+* the worker reads the file, checks it against its DBC and builds the gateway
+  (:func:`gateway.daemon.builder.load`, the same code as at start), its address
+  space bounded (``RLIMIT_AS``: what it has when it starts plus
   ``reload.memory_mb``), so that a config that would need more fails there with a
-  ``MemoryError``, not in the host;
-* it hands the built gateway back pickled, whole (config, DBC, pipeline: the
-  codec's generated functions say how to make them again, see
-  :mod:`gateway.canbus._fastpath`), with how long unpickling it took there; the
-  parent only unpickles it and swaps it in, on the loop's thread, right after a
-  step and only in a slot with time enough left for it (:class:`Handover`);
+  ``MemoryError``, not in the host; the server kills it past ``reload.timeout_s``
+  and answers that the reload was abandoned;
+* the worker hands the built gateway back pickled, whole (config, DBC, pipeline),
+  in small pieces (:func:`dumps`); the daemon unpickles them on the loop's thread,
+  in the time each slot leaves after its step, and swaps the gateway in
+  (:class:`Handover`): no parsing, no checking, no building in the daemon;
 * a thread of the daemon waits for the answer (a blocking read, the interpreter
-  lock released) up to ``reload.timeout_s``; past that the child is killed and
-  the reload abandoned with one warning; the running config goes on either way;
-* stopping (SIGTERM) kills a child still at work: the daemon stops promptly, with
-  its stop row.
+  lock released); stopping (SIGTERM) kills the server and its worker, so the daemon
+  stops promptly, with its stop row.
+
+Not multiprocessing's fork server: its children import the daemon's main script
+again (``__mp_main__``), which runs whatever an unguarded script does at import.
 """
 
 from __future__ import annotations
@@ -31,15 +34,19 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
-import multiprocessing
 import os
 import pickle
+import queue
 import resource
+import select
+import signal
+import struct
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from multiprocessing.connection import Connection
 from pathlib import Path
 from types import FunctionType, MappingProxyType
 from typing import Any
@@ -62,20 +69,6 @@ SLACK_FACTOR = 3.0
 SLACK_MARGIN_S = 0.001
 #: ... but a reload is never held back longer than this (then it costs a slot, said)
 HOLD_MAX_S = 2.0
-
-_CONTEXT = multiprocessing.get_context("forkserver")
-_PRELOAD = ["gateway.daemon.reload"]
-
-
-def prepare() -> None:
-    """Start the fork server the reloads are made by (at start-up, before the real-time
-    settings: it and its children then run at normal priority). Called again later it
-    does nothing; a fork server that died is started again by the next reload."""
-    _CONTEXT.set_forkserver_preload(_PRELOAD)
-    from multiprocessing import forkserver
-
-    forkserver.ensure_running()
-
 
 # -- the hand-over: pickling a built gateway --------------------------------------------
 
@@ -179,12 +172,17 @@ def dumps(gateway: Gateway) -> tuple[bytes, list[float]]:
     return payload, [rate * size for size in sizes]
 
 
-# -- the child --------------------------------------------------------------------------
+# -- the reload server and its workers ------------------------------------------------
+#
+# A process of its own (``python -c "...serve()"``), started with the daemon, that has
+# imported the gateway once; each reload is a fork of it (a worker), bounded in memory,
+# killed past its time bound. Frames on its stdin and stdout: 8 bytes of length, then a
+# pickle (or, after an "ok" head, the payload's bytes).
 
 
 @dataclass(frozen=True)
 class Request:
-    """What the child reads: the file and the command line's overrides, the warnings
+    """What a worker reads: the file and the command line's overrides, the warnings
     already logged (each is logged once, not again on every reload), its bounds."""
 
     path: str
@@ -193,6 +191,38 @@ class Request:
     mode: str | None
     warned: frozenset[str]
     memory_mb: int
+    timeout_s: float
+
+
+_LEN = struct.Struct(">Q")
+#: how long past its own bound the parent waits for the server's answer
+GRACE_S = 5.0
+#: PR_SET_PDEATHSIG (linux/prctl.h): a worker dies with its server
+_PR_SET_PDEATHSIG = 1
+
+
+def _write_frame(fd: int, data: bytes) -> None:
+    view = memoryview(_LEN.pack(len(data)) + data)
+    while view:
+        view = view[os.write(fd, view) :]
+
+
+def _read_exactly(fd: int, n: int) -> bytes | None:
+    chunks = []
+    while n:
+        chunk = os.read(fd, min(n, 1 << 20))
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        n -= len(chunk)
+    return b"".join(chunks)
+
+
+def _read_frame(fd: int) -> bytes | None:
+    head = _read_exactly(fd, _LEN.size)
+    if head is None:
+        return None
+    return _read_exactly(fd, _LEN.unpack(head)[0])
 
 
 def _limit_memory(extra_mb: int) -> None:
@@ -208,13 +238,20 @@ def _limit_memory(extra_mb: int) -> None:
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
 
-def _child(conn: Connection, request: Request) -> None:
-    """The child's work: build, pickle, measure the unpickling, send; or send the error."""
-    rt.normal_scheduling()
-    logging.disable(logging.CRITICAL)  # warnings are sent back, the parent logs them
+def _die_with_parent() -> None:
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+
+
+def _work(fd: int, request: Request) -> None:
+    """A worker: build the gateway, pickle it, send it to ``fd``; or send the error."""
+    _die_with_parent()
+    _limit_memory(request.memory_mb)
     from gateway.daemon import builder
 
-    _limit_memory(request.memory_mb)
     try:
         started = time.perf_counter()
         warned = set(request.warned)
@@ -227,22 +264,192 @@ def _child(conn: Connection, request: Request) -> None:
         )
         payload, costs = dumps(gateway)
         built_s = time.perf_counter() - started
-        conn.send(("ok", sorted(warned - request.warned), built_s, costs))
-        conn.send_bytes(payload)
+        head = ("ok", sorted(warned - request.warned), built_s, costs)
+        _write_frame(fd, pickle.dumps(head))
+        _write_frame(fd, payload)
+        return
     except MemoryError:
-        conn.send(
-            (
-                "error",
-                f"{request.path}: needs more than reload.memory_mb = "
-                f"{request.memory_mb} MB to read and build (a YAML alias bomb?)",
-            )
+        text = (
+            f"{request.path}: needs more than reload.memory_mb = {request.memory_mb} MB "
+            "to read and build (a YAML alias bomb?)"
         )
     except QuadvoteError as exc:
-        conn.send(("error", str(exc)))
+        text = str(exc)
     except Exception as exc:  # a bug must not end the running gateway: said, not raised
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        text = f"{type(exc).__name__}: {exc}"
+    _write_frame(fd, pickle.dumps(("error", text)))
+
+
+def _serve_one(request: Request) -> bool:
+    """One reload in a worker, answered on stdout; False when stdin closed (exit)."""
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the worker
+        code = 0
+        try:
+            os.close(r)
+            _work(w, request)
+        except BaseException:
+            code = 1
+        finally:
+            os._exit(code)
+    os.close(w)
+    received = bytearray()
+    deadline = time.monotonic() + request.timeout_s
+    answer: list[bytes] = []
+    alive = True
+    try:
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                text = (
+                    f"{request.path}: not read and built within reload.timeout_s = "
+                    f"{request.timeout_s:g} s; its worker was stopped"
+                )
+                answer = [pickle.dumps(("abandoned", text))]
+                break
+            ready, _, _ = select.select([r, 0], [], [], left)
+            if 0 in ready:  # the daemon: a cancel, or gone
+                msg = _read_frame(0)
+                if msg is None:
+                    alive = False
+                answer = [pickle.dumps(("cancelled",))]
+                break
+            if r in ready:
+                chunk = os.read(r, 1 << 20)
+                if chunk:
+                    received += chunk
+                    continue
+                answer = _frames(bytes(received))
+                if not answer:
+                    _, status = os.waitpid(pid, 0)
+                    pid = 0
+                    code = os.waitstatus_to_exitcode(status)
+                    text = f"{request.path}: the reload's worker ended without an answer ({code})"
+                    answer = [pickle.dumps(("error", text))]
+                break
     finally:
-        conn.close()
+        os.close(r)
+        if pid:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+            with contextlib.suppress(OSError):
+                os.waitpid(pid, 0)
+    if alive:
+        for frame in answer:
+            _write_frame(1, frame)
+    return alive
+
+
+def _frames(data: bytes) -> list[bytes]:
+    """The whole frames in ``data`` (a head, and after an "ok" head its payload)."""
+    out = []
+    at = 0
+    while at + _LEN.size <= len(data):
+        (n,) = _LEN.unpack_from(data, at)
+        if at + _LEN.size + n > len(data):
+            break
+        out.append(data[at + _LEN.size : at + _LEN.size + n])
+        at += _LEN.size + n
+    if out and pickle.loads(out[0])[0] == "ok" and len(out) < 2:
+        return []
+    return out
+
+
+def serve() -> None:
+    """The reload server's main: requests on stdin, answers on stdout, until stdin closes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is the daemon's to handle
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    logging.disable(logging.CRITICAL)  # warnings go back in the answer; the daemon logs
+    rt.normal_scheduling()
+    from gateway.daemon import builder  # noqa: F401  (imported once, for every worker)
+
+    while True:
+        msg = _read_frame(0)
+        if msg is None:
+            return
+        kind, *rest = pickle.loads(msg)
+        if kind == "reload" and not _serve_one(rest[0]):
+            return
+
+
+class Server:
+    """The daemon's side of the reload server: started once (:func:`prepare`), again
+    when it died; one reload at a time."""
+
+    def __init__(self) -> None:
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._lock = threading.Lock()
+
+    def running(self) -> subprocess.Popen[bytes]:
+        with self._lock:
+            proc = self._proc
+            if proc is None or proc.poll() is not None:
+                env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+                proc = subprocess.Popen(
+                    [sys.executable, "-c", "from gateway.daemon.reload import serve; serve()"],
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE,
+                    env=env,
+                    close_fds=True,
+                )
+                self._proc = proc
+            return proc
+
+    def busy(self) -> bool:
+        """A worker at work (the server has a child process)."""
+        with self._lock:
+            proc = self._proc
+        if proc is None or proc.poll() is not None:
+            return False
+        try:
+            with open(f"/proc/{proc.pid}/task/{proc.pid}/children", encoding="ascii") as f:
+                return bool(f.read().split())
+        except OSError:
+            return False
+
+    def kill(self) -> None:
+        """Stop the server and its worker at once (the daemon is stopping)."""
+        with self._lock:
+            proc = self._proc
+        if proc is not None:
+            with contextlib.suppress(OSError):
+                proc.kill()
+
+    def ask(self, request: Request) -> Outcome:
+        """One reload: the request, then its answer (blocking: the job's thread)."""
+        proc = self.running()
+        assert proc.stdin is not None and proc.stdout is not None
+        out, inp = proc.stdout.fileno(), proc.stdin.fileno()
+        try:
+            _write_frame(inp, pickle.dumps(("reload", request)))
+            ready, _, _ = select.select([out], [], [], request.timeout_s + GRACE_S)
+            head = _read_frame(out) if ready else None
+            if head is None:
+                self.kill()
+                return Outcome(error=f"{request.path}: the reload server did not answer")
+            kind, *rest = pickle.loads(head)
+            if kind == "ok":
+                payload = _read_frame(out)
+                if payload is None:
+                    return Outcome(error=f"{request.path}: the reload server ended")
+                warnings, built_s, costs = rest
+                return Outcome(payload, list(warnings), float(built_s), list(costs))
+            if kind == "cancelled":
+                return Outcome(error="stopping")
+            return Outcome(error=str(rest[0]), abandoned=kind == "abandoned")
+        except OSError as exc:  # the server killed (stopping), or gone
+            self.kill()
+            return Outcome(error=f"{request.path}: the reload server is gone ({exc.strerror})")
+
+
+_SERVER = Server()
+
+
+def prepare() -> None:
+    """Start the reload server (at start-up, before the real-time settings: it and its
+    workers then run at normal priority, without the daemon's locked memory)."""
+    _SERVER.running()
 
 
 # -- the parent -------------------------------------------------------------------------
@@ -254,26 +461,22 @@ class Outcome:
 
     payload: bytes | None = None
     warnings: list[str] = field(default_factory=list)
-    built_s: float = 0.0  # the child's read, check, build and pickle
-    costs: list[float] = field(default_factory=list)  # unpickling each piece, in the child
+    built_s: float = 0.0  # the worker's read, check, build and pickle
+    costs: list[float] = field(default_factory=list)  # unpickling each piece, estimated
     error: str | None = None
-    abandoned: bool = False  # past its time bound: the child was killed
-    waited_s: float = 0.0  # from the SIGHUP to the answer
+    abandoned: bool = False  # past its time bound: the worker was killed
+    waited_s: float = 0.0  # from the start to the answer
 
 
 class Job:
-    """One reload: its child process and the daemon thread that waits for it."""
+    """One reload: its request, and its answer once the reloader's thread has it."""
 
-    def __init__(self, request: Request, timeout_s: float) -> None:
+    def __init__(self, request: Request, server: Server) -> None:
         self.request = request
-        self.timeout_s = timeout_s
         self.outcome: Outcome | None = None
+        self._server = server
         self._done = threading.Event()
-        self._cancel = threading.Event()
-        self._proc: Any = None
-        self._lock = threading.Lock()
-        self._thread = threading.Thread(target=self._run, name="quadvote-reload", daemon=True)
-        self._thread.start()
+        self._cancelled = False
 
     def done(self) -> bool:
         return self._done.is_set()
@@ -282,81 +485,36 @@ class Job:
         return self._done.wait(timeout)
 
     def cancel(self) -> None:
-        """Stop the child at once (the daemon is stopping); the job ends without a payload."""
-        self._cancel.set()
-        self._kill()
+        """Stop the worker at once (the daemon is stopping): the server goes with it."""
+        self._cancelled = True
+        if not self._done.is_set():
+            self._server.kill()
 
-    def _kill(self) -> None:
-        with self._lock:
-            proc = self._proc
-        if proc is not None:
-            with contextlib.suppress(OSError, ValueError, AttributeError):
-                proc.kill()
-
-    def _run(self) -> None:
-        rt.normal_scheduling()
+    def run(self) -> None:
+        """On the reloader's thread: ask the server, wait for its answer."""
         started = time.monotonic()
-        try:
-            self.outcome = self._supervise(started)
-        except Exception as exc:  # the fork server gone, no processes left: said, not raised
-            self.outcome = Outcome(error=f"cannot start the reload: {type(exc).__name__}: {exc}")
-        self.outcome.waited_s = time.monotonic() - started
-        self._done.set()
-
-    def _supervise(self, started: float) -> Outcome:
-        if self._cancel.is_set():
-            return Outcome(error="stopping")
-        _CONTEXT.set_forkserver_preload(_PRELOAD)
-        receive, send = _CONTEXT.Pipe(duplex=False)
-        proc = _CONTEXT.Process(
-            target=_child, args=(send, self.request), name="quadvote-reload", daemon=True
-        )
-        try:
-            with self._lock:
-                self._proc = proc
-            proc.start()
-            send.close()
-            if self._cancel.is_set():
-                self._kill()
-            left = self.timeout_s - (time.monotonic() - started)
-            if not receive.poll(max(0.0, left)):
-                self._kill()
-                return Outcome(
-                    error=f"{self.request.path}: not read and built within reload.timeout_s "
-                    f"= {self.timeout_s:g} s; the child was stopped",
-                    abandoned=True,
-                )
+        if self._cancelled:
+            outcome = Outcome(error="stopping")
+        else:
             try:
-                head = receive.recv()
-                if head[0] != "ok":
-                    return Outcome(error=str(head[1]))
-                _, warnings, built_s, costs = head
-                payload = receive.recv_bytes()
-            except (EOFError, OSError):
-                proc.join(1.0)
-                if self._cancel.is_set():
-                    return Outcome(error="stopping")
-                return Outcome(
-                    error=f"{self.request.path}: the reload's child process ended without "
-                    f"an answer (exit code {proc.exitcode})"
-                )
-            return Outcome(payload, list(warnings), float(built_s), list(costs))
-        finally:
-            receive.close()
-            proc.join(5.0)
-            if proc.is_alive():
-                self._kill()
-                proc.join(5.0)
-            with contextlib.suppress(ValueError, AttributeError):
-                proc.close()
-            with self._lock:
-                self._proc = None
+                outcome = self._server.ask(self.request)
+            except Exception as exc:  # no process could be started: said, not raised
+                outcome = Outcome(error=f"cannot start the reload: {type(exc).__name__}: {exc}")
+        outcome.waited_s = time.monotonic() - started
+        self.outcome = outcome
+        self._done.set()
 
 
 class Reloader:
     """What SIGHUP starts: the same file with the same command-line overrides, read,
-    checked and built in a child process (:class:`Job`), within ``timeout_s`` seconds
-    and ``memory_mb`` MB more than the child starts with."""
+    checked and built by a worker of the reload server, within ``timeout_s`` seconds
+    and ``memory_mb`` MB more than the worker starts with.
+
+    A thread of its own, started here (before the loop runs: starting a thread from
+    the loop made it wait milliseconds for the new thread to be scheduled), takes each
+    :class:`Job` to the server and waits for the answer, blocked on the server's pipe
+    with the interpreter lock released: a few hundred microseconds of Python a reload.
+    """
 
     def __init__(
         self,
@@ -368,23 +526,50 @@ class Reloader:
         warned: set[str] | None = None,
         timeout_s: float = TIMEOUT_S,
         memory_mb: int = MEMORY_MB,
+        server: Server | None = None,
     ) -> None:
         self.path = str(path)
         self.overrides = (interface, channel, mode)
         self.warned = warned if warned is not None else set()
         self.timeout_s = timeout_s
         self.memory_mb = memory_mb
+        self._server = server or _SERVER
+        self._jobs: queue.SimpleQueue[Job | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._serve, name="quadvote-reload", daemon=True)
+        self._thread.start()
 
     def bounds(self, timeout_s: float, memory_mb: int) -> None:
         """The bounds of the next reloads (a reloaded config's ``reload`` section)."""
         self.timeout_s, self.memory_mb = timeout_s, memory_mb
 
+    def server_busy(self) -> bool:
+        """A worker of the reload server at work (for tests and the bench)."""
+        return self._server.busy()
+
     def start(self) -> Job:
+        """A reload, handed to the reloader's thread (no wait, no I/O here)."""
         interface, channel, mode = self.overrides
         request = Request(
-            self.path, interface, channel, mode, frozenset(self.warned), self.memory_mb
+            self.path,
+            interface,
+            channel,
+            mode,
+            frozenset(self.warned),
+            self.memory_mb,
+            self.timeout_s,
         )
-        return Job(request, self.timeout_s)
+        job = Job(request, self._server)
+        self._jobs.put(job)
+        return job
+
+    def close(self) -> None:
+        """End the reloader's thread (after the job it has, if any)."""
+        self._jobs.put(None)
+
+    def _serve(self) -> None:
+        rt.normal_scheduling()
+        while (job := self._jobs.get()) is not None:
+            job.run()
 
 
 class Handover:
