@@ -15,6 +15,8 @@ import logging
 import os
 import re
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 from types import FunctionType, MappingProxyType
@@ -362,3 +364,45 @@ def test_sigterm_during_a_reload_stops_the_daemon_promptly_with_its_stop_row(
     kinds = [r.kind for r in read_events(tmp_path / "rec.sqlite")]
     assert kinds[0] == "start" and kinds[-1] == "stop" and "reload" not in kinds
     assert wait_for(lambda: not reloader.server_busy(), 10.0)  # the kill takes a moment
+
+
+# ----------------------------------------------------------------- SIGHUP at start-up
+
+START_UP = """
+import os, signal, sys
+from gateway.canbus.bus import GatewayBus
+from gateway.cli import main
+from gateway.daemon import builder
+
+def hup_first(original):
+    def wrapped(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGHUP)  # start-up is here: the config, or the bus
+        return original(*args, **kwargs)
+    return wrapped
+
+if sys.argv[1] == "config":
+    builder.load = hup_first(builder.load)
+else:
+    GatewayBus.open = hup_first(GatewayBus.open)
+sys.exit(main(["run", "-c", sys.argv[2], "--interface", "virtual", "--channel", sys.argv[3],
+               "--duration", "3"]))
+"""
+
+
+@pytest.mark.parametrize("when", ["config", "bus"])
+def test_a_sighup_during_start_up_is_held_and_applied_once_the_loop_runs(
+    tmp_path: Path, when: str
+) -> None:
+    """Found by the probes: a SIGHUP during start-up ended the daemon (exit 129, nothing
+    logged). Sent here while the config is read, or while the bus is opened."""
+    config = write_config(tmp_path, rate_dict(20.0))
+    proc = subprocess.run(
+        [sys.executable, "-c", START_UP, when, str(config), unique_channel()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert f"SIGHUP during start-up: reloading {config} once the loop runs" in proc.stderr
+    assert proc.stderr.count("reloaded ") == 1, proc.stderr
+    assert "stopped: " in proc.stderr

@@ -7,7 +7,8 @@ runs at the loop's priority), and the local Reset socket (``quadvote reset``;
 its thread too); then the real-time settings (before the bus, so
 that mlockall covers its buffers); then the bus (a missing interface is a
 one-line error naming the vcan commands); READY=1 only once the bus is open.
-SIGHUP re-reads the same file with the same command-line overrides;
+SIGHUP re-reads the same file with the same command-line overrides (one during
+start-up is held, and applied once the loop runs);
 SIGTERM/SIGINT stop after the current cycle and log the stop summary.
 
 Log records go through a queue to a listener thread that writes stderr: the
@@ -21,6 +22,7 @@ import logging
 import logging.handlers
 import os
 import queue
+import signal
 import sys
 
 from gateway.cli.argtypes import positive_seconds
@@ -90,15 +92,24 @@ def queued_logging(
     return listener
 
 
+def hold_sighup() -> list[int]:
+    """SIGHUP's default action ends the process (exit 129, nothing logged): from here
+    until the loop runs a SIGHUP is held instead, and applied once it runs."""
+    held: list[int] = []
+    signal.signal(signal.SIGHUP, lambda signum, _frame: held.append(signum))
+    return held
+
+
 def run(args: argparse.Namespace) -> int:
+    held = hold_sighup()  # first: a SIGHUP during start-up must not end the daemon
     listener = setup_logging(getattr(args, "debug", False))
     try:
-        return _run(args)
+        return _run(args, held)
     finally:
         listener.stop()  # every line logged is out before main() prints an error
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace, held: list[int]) -> int:
     from gateway.core.reset import ResetInbox
     from gateway.daemon import builder, reload, rt
     from gateway.daemon.loop import Loop
@@ -152,6 +163,9 @@ def _run(args: argparse.Namespace) -> int:
         resets=inbox,
     )
     loop.install_signal_handlers()
+    if held:
+        log.info("SIGHUP during start-up: reloading %s once the loop runs", args.config)
+        loop.request_reload()
     log.info(
         "running %s on %s, %g Hz, %s mode, %d variables%s%s",
         args.config,
