@@ -18,7 +18,7 @@ from typing import Any
 
 import can
 import pytest
-from kit import VirtualGateway, bench_dict, write_config
+from kit import VirtualGateway, bench_dict, wait_for, write_config
 
 from gateway.cli import main
 from gateway.core.reset import LocalAnswer, LocalRequest, Peer, ResetInbox
@@ -420,3 +420,62 @@ def test_the_command_says_why_it_cannot_ask(
     )
     assert main(["reset", "--socket", "x" * 200]) == 2
     assert "a Unix socket path may have at most 107 bytes" in capsys.readouterr().err
+
+
+def test_silent_clients_delay_no_answer_and_one_too_many_is_refused(tmp_path: Path) -> None:
+    """Found by the probes: with 12 silent clients holding the socket, quadvote reset said
+    "no answer within 10 s" (exit 2) and its Reset was applied afterwards. Now a silent
+    client holds only its own connection, and one past MAX_CLIENTS is refused at once."""
+    from gateway.daemon import reset_socket
+
+    gw = Bench(tmp_path)
+    gw.cycles(1)
+    silent: list[socket.socket] = []
+    with _served(tmp_path, gw) as server:
+        try:
+            for _ in range(7):  # connected, sending nothing
+                s = socket.socket(socket.AF_UNIX)
+                s.connect(str(server.path))
+                silent.append(s)
+            thread, out = _ask_in_thread(server.path, ["AOA"])
+            # past the silent ones at once: served one at a time, it waited 7 x 2 s
+            assert gw.inbox.arrived.wait(reset_socket.READ_TIMEOUT_S)
+            gw.cycles(1)
+            thread.join(30.0)
+            applied = {"variable": "AOA", "applied": True, "reason": ""}
+            assert out["answer"]["decisions"] == [applied]
+            # silent ones up to MAX_CLIENTS fill the server: the next is refused, in one line
+            for _ in range(reset_socket.MAX_CLIENTS - 7):
+                s = socket.socket(socket.AF_UNIX)
+                s.connect(str(server.path))
+                silent.append(s)
+            assert wait_for(lambda: len(server._clients) == reset_socket.MAX_CLIENTS)
+            refused = ask(server.path, ["AOA"], timeout=30.0)
+        finally:
+            for s in silent:
+                s.close()
+    assert refused["error"] == (
+        "the gateway is serving 8 other local Reset connections: nothing was reset; try again"
+    )
+    assert server.refused == 1 and not gw.inbox.pending
+    assert len(resets(gw.steps)) == 1  # the one answered "applied", and no other
+
+
+def test_a_client_that_hangs_up_before_the_step_has_nothing_applied(tmp_path: Path) -> None:
+    """Applied and answered, or neither: a request whose client went away before the loop
+    took it is withdrawn, and the step after that applies nothing."""
+    gw = Bench(tmp_path)
+    gw.cycles(1)
+    with _served(tmp_path, gw) as server:
+        with socket.socket(socket.AF_UNIX) as s:
+            s.connect(str(server.path))
+            s.sendall(b'{"reset": ["AOA"]}\n')
+            assert gw.inbox.arrived.wait(30.0)
+        (request,) = list(gw.inbox._queue)
+        assert request.answered.wait(30.0)  # the client's thread saw it hang up
+        assert request.answer is not None
+        assert request.answer.error == (
+            "the client hung up before the gateway stepped: nothing was reset"
+        )
+        (step,) = gw.cycles(1)
+    assert not step.result.reset.any() and resets([step]) == []

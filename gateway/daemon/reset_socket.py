@@ -28,14 +28,22 @@ Who asked is the kernel's word, ``SO_PEERCRED`` (pid, uid, gid of the process
 that connected), not the client's: it becomes the Reset's source in the record
 (``local:uid=1000(alice),pid=4242``).
 
-Threads: a thread of its own accepts and reads the connections, one at a time
-(a client that sends nothing is dropped after :data:`READ_TIMEOUT_S`), and puts
-each request in a :class:`gateway.core.reset.ResetInbox`; the real-time loop never
-touches the socket. The stepping core decides the request at its next step with
-the same Reset gate as a bus Reset (rate limit, inhibit conditions) and applies
-it in that step; this thread then writes the answer. A request the loop has not
-taken within :attr:`ResetServer.answer_within` seconds is withdrawn and
-answered as not done, and is never decided afterwards.
+Threads: a thread of its own accepts the connections, and each is served by a
+thread of its own, at most :data:`MAX_CLIENTS` at once: one more is refused at
+once with a line that says so (nothing reset). Served one at a time, twelve
+clients that connected and sent nothing held the socket two seconds each, and
+``quadvote reset`` behind them gave up after its 10 s ("no answer") while its
+request, read later, was applied: a slow client must never delay another's
+answer. A client that sends nothing is dropped after :data:`READ_TIMEOUT_S`.
+Each request goes into a :class:`gateway.core.reset.ResetInbox`; the real-time
+loop never touches the socket. The stepping core decides the request at its
+next step with the same Reset gate as a bus Reset (rate limit, inhibit
+conditions) and applies it in that step; the client's thread then writes the
+answer. A request is applied and answered, or neither: one the loop has not
+taken within :attr:`ResetServer.answer_within` seconds, or whose client hung up
+before it was taken, is withdrawn (answered as not done, if anyone listens) and
+never decided afterwards; :func:`ask` waits longer than the server can take to
+answer.
 """
 
 from __future__ import annotations
@@ -51,6 +59,7 @@ import socket
 import stat
 import struct
 import threading
+import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -76,6 +85,10 @@ UNIT_RUNTIME_DIR = Path("/run/quadvote")
 SOCKET_MODE = 0o660
 #: a client has this long to send its request
 READ_TIMEOUT_S = 2.0
+#: connections served at once; one more is refused with a line saying so
+MAX_CLIENTS = 8
+#: how often a client's thread looks whether its client hung up, while it waits
+HANGUP_POLL_S = 0.05
 #: the longest request line read
 MAX_REQUEST = 4096
 #: AF_UNIX addresses hold this many bytes of path (sun_path, less its NUL)
@@ -181,6 +194,9 @@ class ResetServer:
         self.instance = instance
         self.answer_within = answer_within
         self.served = 0  # connections answered
+        self.refused = 0  # connections refused: MAX_CLIENTS were being served
+        self._clients: set[threading.Thread] = set()
+        self._clients_lock = threading.Lock()
         self._listener: socket.socket | None = None
         self._inode: tuple[int, int] | None = None
         self._wake_r, self._wake_w = socket.socketpair()
@@ -267,12 +283,46 @@ class ResetServer:
                 conn, _ = listener.accept()
             except OSError:
                 continue
-            try:
-                self._handle(conn)
-            except Exception:  # a bug must not end the local source for good
-                log.exception("local Reset: a request failed")
-            finally:
-                conn.close()
+            with self._clients_lock:
+                busy = len(self._clients) >= MAX_CLIENTS
+                if not busy:
+                    thread = threading.Thread(
+                        target=self._client, args=(conn,), name="quadvote-reset-client"
+                    )
+                    thread.daemon = True
+                    self._clients.add(thread)
+            if busy:
+                self._refuse(conn)
+            else:
+                thread.start()
+
+    def _client(self, conn: socket.socket) -> None:
+        try:
+            self._handle(conn)
+        except Exception:  # a bug must not end the local source for good
+            log.exception("local Reset: a request failed")
+        finally:
+            conn.close()
+            with self._clients_lock:
+                self._clients.discard(threading.current_thread())
+
+    def _refuse(self, conn: socket.socket) -> None:
+        """More than MAX_CLIENTS at once: said at once, before any request is read."""
+        self.refused += 1
+        text = (
+            f"the gateway is serving {MAX_CLIENTS} other local Reset connections: "
+            "nothing was reset; try again"
+        )
+        try:
+            peer: Peer | None = _peer(conn)
+        except OSError:
+            peer = None
+        if self.refused == 1 or self.refused % 100 == 0:
+            who = peer.source if peer is not None else "a client"
+            log.warning("local Reset from %s: refused: %s (%d so far)", who, text, self.refused)
+        conn.settimeout(0.5)
+        self._send(conn, answer_document(self.instance, peer, LocalAnswer(None, error=text)))
+        conn.close()
 
     def _handle(self, conn: socket.socket) -> None:
         conn.settimeout(READ_TIMEOUT_S)
@@ -289,13 +339,19 @@ class ResetServer:
         request = LocalRequest(variables, peer)
         self.inbox.put(request)
         wait = self.answer_within()
-        if not request.answered.wait(wait) and request.withdraw():
-            request.reply(
-                LocalAnswer(
-                    None,
-                    error=f"the gateway did not step within {wait:g} s: nothing was reset",
+        deadline = time.monotonic() + wait
+        while not request.answered.wait(HANGUP_POLL_S):
+            gone = _hung_up(conn)
+            if not gone and time.monotonic() < deadline:
+                continue
+            if request.withdraw():  # never decided now
+                text = (
+                    "the client hung up before the gateway stepped: nothing was reset"
+                    if gone
+                    else f"the gateway did not step within {wait:g} s: nothing was reset"
                 )
-            )
+                request.reply(LocalAnswer(None, error=text))
+            break
         request.answered.wait(5.0)  # claimed: the step that decides it is under way
         answer = request.answer or LocalAnswer(None, error="no answer from the gateway")
         if answer.error:
@@ -326,6 +382,10 @@ class ResetServer:
         if self._thread is not None:
             self._thread.join(10.0)
             self._thread = None
+        with self._clients_lock:
+            clients = list(self._clients)
+        for thread in clients:  # answered by the inbox's close, or reading: bounded
+            thread.join(READ_TIMEOUT_S + 1.0)
         if self._listener is not None:
             self._listener.close()
             self._listener = None
@@ -341,6 +401,17 @@ class ResetServer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _hung_up(conn: socket.socket) -> bool:
+    """Has the client closed the connection? POLLHUP: both directions shut (a client
+    that only shut its sending side, as ``socat`` does, still waits for the answer)."""
+    poller = select.poll()
+    poller.register(conn, select.POLLHUP)
+    try:
+        return any(ev & (select.POLLHUP | select.POLLERR) for _, ev in poller.poll(0))
+    except OSError:
+        return True
 
 
 def _read_line(conn: socket.socket) -> bytes:
