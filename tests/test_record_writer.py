@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sqlite3
 from pathlib import Path
 
@@ -98,3 +99,119 @@ def test_the_loop_reports_a_full_queue_in_its_status_and_counters(tmp_path: Path
     finally:
         rig.bus.shutdown()
         writer.close()
+
+
+# ------------------------------------------------------- the record vanishing from its path
+
+
+def record_files(path: Path) -> list[Path]:
+    """The record and SQLite's side files beside it (and the writer's lock)."""
+    return [path, *(Path(f"{path}{s}") for s in ("-wal", "-shm", "-lock"))]
+
+
+def kinds(path: Path) -> list[str]:
+    return [r.kind for r in read_events(path)]
+
+
+def said(caplog: pytest.LogCaptureFixture, text: str) -> list[str]:
+    return [r.getMessage() for r in caplog.records if text in r.getMessage()]
+
+
+def test_a_deleted_record_is_made_again_with_every_row(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Found by the probes: deleting the record's files while the daemon ran gave no
+    warning, and every later row was lost."""
+    path = tmp_path / "rec.sqlite"
+    with RecordWriter(path) as writer:
+        writer.log("start", "", t=1.0)
+        writer.append([event(0)])
+        assert wait_for(lambda: writer.stats.written == 2)
+        for p in record_files(path):
+            p.unlink(missing_ok=True)
+        assert wait_for(lambda: writer.stats.recreated == 1)  # noticed while idle, too
+        writer.append([event(1)])
+        writer.log("stop", "", t=2.0)
+    assert kinds(path) == ["start", "miscompare", "miscompare", "stop"]
+    assert writer.stats.dropped == 0 and writer.stats.errors == 0
+    assert len(said(caplog, "was deleted while the gateway runs")) == 1
+    assert len(said(caplog, "made again (it was deleted) with the 2 rows")) == 1
+
+
+@pytest.mark.parametrize("how", ["file", "directory"])
+def test_a_record_whose_path_is_taken_counts_drops_until_it_is_free_and_keeps_them(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture, how: str
+) -> None:
+    """Replaced by a text file or by a directory: said once, the entries counted as
+    dropped (not in the record at its path) but kept, and the record made again with all
+    of them once the path is free; the text file is never written over."""
+    path = tmp_path / "rec.sqlite"
+    with RecordWriter(path) as writer:
+        writer.log("start", "", t=1.0)
+        assert wait_for(lambda: writer.stats.written == 1)
+        for p in record_files(path):
+            p.unlink()
+        if how == "file":
+            text = tmp_path / "notes.txt"
+            text.write_text("my notes\n")
+            os.replace(text, path)
+        else:
+            path.mkdir()
+        for k in range(3):
+            writer.append([event(k)])
+        assert wait_for(lambda: writer.stats.away == 3)
+        if how == "file":
+            assert path.read_text() == "my notes\n"
+            path.unlink()
+        else:
+            path.rmdir()
+        assert wait_for(lambda: writer.stats.recreated == 1)
+        writer.log("stop", "", t=2.0)
+    assert kinds(path) == ["start", "miscompare", "miscompare", "miscompare", "stop"]
+    replaced = "another file" if how == "file" else "a directory"
+    assert len(said(caplog, f"was replaced by {replaced} while the gateway runs")) == 1
+    assert len(said(caplog, "counted as not in the record, until the path is free again")) == 1
+    assert writer.stats.missing == 3 and writer.stats.dropped == 0
+
+
+def test_a_record_still_away_at_the_stop_has_its_rows_saved_beside_it(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = tmp_path / "rec.sqlite"
+    with RecordWriter(path) as writer:
+        writer.log("start", "", t=1.0)
+        assert wait_for(lambda: writer.stats.written == 1)
+        for p in record_files(path):
+            p.unlink()
+        path.mkdir()
+        writer.append([event(0)])
+        writer.log("stop", "", t=2.0)
+    (saved,) = (p for p in tmp_path.glob("rec.sqlite.saved-*") if "-" not in p.name[19:])
+    assert saved.is_file() and kinds(saved) == ["start", "miscompare", "stop"]
+    assert said(caplog, f"its 3 rows are saved in {saved}")
+
+
+def test_a_record_overwritten_in_place_is_said_once_and_not_written_over(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """``cp notes.txt rec.sqlite``: the same file, no longer a database. Said once (not
+    one error a row), the entries counted as dropped, the file left as it is; made again
+    once it is gone."""
+    path = tmp_path / "rec.sqlite"
+    with RecordWriter(path) as writer:
+        writer.log("start", "", t=1.0)
+        assert wait_for(lambda: writer.stats.written == 1)
+        with open(path, "r+b") as f:  # same inode
+            f.write(b"my notes, not a database\n" * 400)
+        for p in record_files(path)[1:3]:
+            p.unlink(missing_ok=True)
+        for k in range(5):
+            writer.append([event(k)])
+        assert wait_for(lambda: writer.stats.dropped == 5)
+        assert path.read_bytes().startswith(b"my notes")
+        path.unlink()
+        assert wait_for(lambda: writer.stats.recreated == 1)
+        writer.log("stop", "", t=2.0)
+    assert kinds(path) == ["stop"]
+    assert len(said(caplog, "no longer a SQLite database while the gateway runs")) == 1
+    assert writer.stats.errors == 0

@@ -571,7 +571,7 @@ class Loop:
         c.update({f"bus_{k}": v for k, v in b.as_dict().items()})
         if self.record is not None:
             w = self.record.stats
-            c.update(record_dropped=w.dropped, record_errors=w.errors)
+            c.update(record_dropped=w.missing, record_errors=w.errors)
         return c
 
     def status_text(self) -> str:
@@ -583,9 +583,11 @@ class Loop:
         )
         if not self.bus.connected:
             text += ", bus down"
-        if self.record is not None and (self.record.stats.dropped or self.record.stats.errors):
+        if self.record is not None and (self.record.stats.missing or self.record.stats.errors):
             w = self.record.stats
             text += f", record: {w.dropped} entries dropped, {w.errors} lost to errors"
+            if w.away:
+                text += f", {w.away} kept while it was away from its path"
         return text
 
     def summary_text(self, now: float | None = None) -> str:

@@ -15,13 +15,25 @@ writes them with :class:`gateway.files.record.Record`, which it opens and owns.
 * :meth:`RecordWriter.close` writes everything still queued before it returns,
   waiting up to its ``timeout`` for a lock to clear; what it could not write is
   said in one line, never dropped silently.
+* The record vanishing from its path is noticed (before every write, and every
+  :data:`CHECK_S` while nothing is written) and said once: deleted, replaced by
+  a directory or by another file, or overwritten in place. Deleted: it is made
+  again at once, with every row of the vanished file (still open here). Its path
+  taken by something else: the entries go on into the vanished file, counted
+  (``away``; ``QV_RecordDropped`` counts them: not in the record at its path) until the path
+  is free, and the record is then made again there with all of them. Stopped
+  before that, the rows held are saved beside it (``<record>.saved-<time>``),
+  never thrown away.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import queue
 import sqlite3
+import stat
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -41,6 +53,10 @@ QUEUE_SIZE = 10_000
 RETRY_S = 0.05
 #: how long close() waits for the queue to be written (a lock to clear)
 CLOSE_TIMEOUT_S = 30.0
+#: how often the writer looks at its record's path while nothing is written (seconds)
+CHECK_S = 1.0
+#: the first bytes of every SQLite database file
+SQLITE_HEADER = b"SQLite format 3\x00"
 
 
 @dataclass
@@ -52,6 +68,13 @@ class WriterStats:
     dropped: int = 0  # entries refused because the queue was full
     errors: int = 0  # entries lost to a write error other than a lock
     retries: int = 0  # writes retried because the database was locked or busy
+    recreated: int = 0  # times the record was made again after it vanished from its path
+    away: int = 0  # entries that came while the record was away from its path (kept)
+
+    @property
+    def missing(self) -> int:
+        """Entries not in the record at its path when they came: ``QV_RecordDropped``."""
+        return self.dropped + self.away
 
 
 _STOP = object()
@@ -89,12 +112,12 @@ class RecordWriter:
         self._closing = False
         self._close_deadline = float("inf")
         self._abandoned = False  # close() timed out on a lock: the rest is counted, not tried
-        self._thread = threading.Thread(
-            target=self._work,
-            args=(opener or (lambda: Record(self.path)),),
-            name="quadvote-record",
-            daemon=True,
-        )
+        self._opener = opener or (lambda: Record(self.path))
+        self._identity: tuple[int, int] | None = None  # (device, inode) of the open record
+        self._away: str | None = None  # what happened to the record, while it is away
+        self._broken = False  # the open record's file was overwritten in place
+        self._held: list[tuple[Any, ...]] = []  # rows of a vanished record not yet put back
+        self._thread = threading.Thread(target=self._work, name="quadvote-record", daemon=True)
         self._thread.start()
         self._opened.wait()
         if self._open_error is not None:
@@ -134,25 +157,138 @@ class RecordWriter:
         return self._queue.qsize()
 
     # -- the writer thread ----------------------------------------------------------------
-    def _work(self, opener: Callable[[], Record]) -> None:
+    def _work(self) -> None:
         rt.normal_scheduling()
         try:
-            record = opener()
+            record: Record | None = self._opener()
         except RecordError as exc:
             self._open_error = exc
             self._opened.set()
             return
+        self._identity = _identity(self.path)
         self._opened.set()
         try:
             while True:
-                item = self._queue.get()
+                try:
+                    item = self._queue.get(timeout=CHECK_S)
+                except queue.Empty:
+                    item = None
                 if item is _STOP:
                     return
-                self._write(record, item)
+                record = self._watch(record)
+                if item is not None:
+                    self._write(record, item)
         finally:
-            record.close()
+            self._last(record)
 
-    def _write(self, record: Record, item: tuple[Any, ...]) -> None:
+    # -- the record vanishing from its path -------------------------------------------------
+    def _vanished(self) -> str | None:
+        """What happened to the record at its path (None: it is there, as opened)."""
+        try:
+            st = os.stat(self.path)
+        except FileNotFoundError:
+            return "was deleted"
+        except OSError as exc:
+            return f"cannot be looked at ({exc.strerror})"
+        if stat.S_ISDIR(st.st_mode):
+            return "was replaced by a directory"
+        if (st.st_dev, st.st_ino) != self._identity:
+            return "was replaced by another file"
+        if self._broken or not _is_sqlite(self.path):
+            self._broken = True
+            return "was overwritten: it is no longer a SQLite database"
+        return None
+
+    def _free(self) -> bool:
+        return not os.path.lexists(self.path) and self.path.parent.is_dir()
+
+    def _watch(self, record: Record | None) -> Record | None:
+        """Notice the record vanishing (said once), and make it again where it can."""
+        if self._away is None:
+            what = self._vanished()
+            if what is None:
+                return record
+            self._away = what
+            plan = (
+                "making it again there with the rows the writer holds"
+                if self._free()
+                else "its entries are kept by the writer, and counted as not in the "
+                "record, until the path is free again"
+            )
+            log.error("maintenance record %s %s while the gateway runs; %s", self.path, what, plan)
+        if not self._free():
+            return record
+        return self._recreate(record)
+
+    def _recreate(self, old: Record | None) -> Record | None:
+        """The record made again at its free path, with every row the writer holds."""
+        if old is not None:
+            if not self._broken:
+                with contextlib.suppress(RecordError):
+                    self._held = self._held + old.rows()
+            with contextlib.suppress(Exception):
+                old.close()
+        try:
+            new = self._opener()
+            new.insert(self._held)
+        except RecordError as exc:
+            log.error("maintenance record %s: cannot make it again: %s", self.path, exc)
+            return None
+        kept, self._held = len(self._held), []
+        self._identity = _identity(self.path)
+        what, self._away, self._broken = self._away, None, False
+        self.stats.recreated += 1
+        log.warning(
+            "maintenance record %s made again (it %s) with the %d rows the writer held",
+            self.path,
+            what,
+            kept,
+        )
+        return new
+
+    def _last(self, record: Record | None) -> None:
+        """Stopping: close the record; one that is away has its rows saved beside it."""
+        if self._away is None or (record is None and not self._held):
+            if record is not None:
+                record.close()
+            return
+        rows = list(self._held)
+        if record is not None:
+            if not self._broken:
+                with contextlib.suppress(RecordError):
+                    rows = record.rows()
+            with contextlib.suppress(Exception):
+                record.close()
+        if not rows:
+            return
+        stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime())
+        saved = self.path.with_name(f"{self.path.name}.saved-{stamp}")
+        try:
+            with Record(saved) as spare:
+                spare.insert(rows)
+        except RecordError as exc:
+            log.error(
+                "maintenance record %s %s: %d rows lost, not even saved beside it: %s",
+                self.path,
+                self._away,
+                len(rows),
+                exc,
+            )
+            return
+        log.error(
+            "maintenance record %s %s: its %d rows are saved in %s",
+            self.path,
+            self._away,
+            len(rows),
+            saved,
+        )
+
+    def _write(self, record: Record | None, item: tuple[Any, ...]) -> None:
+        if record is None or self._broken:  # nowhere to keep it: lost, counted
+            self.stats.dropped += 1
+            return
+        if self._away is not None:
+            self.stats.away += 1  # kept in the vanished record, not (yet) at its path
         if self._abandoned:
             self.stats.errors += 1
             return
@@ -189,7 +325,8 @@ class RecordWriter:
         self._thread.join()
         if self.stats.errors or self.stats.dropped:
             log.error(
-                "maintenance record %s: %d entries dropped (queue full), %d lost to errors",
+                "maintenance record %s: %d entries dropped (queue full, or no record to "
+                "keep them in), %d lost to errors",
                 self.path,
                 self.stats.dropped,
                 self.stats.errors,
@@ -206,3 +343,23 @@ def _describe(item: tuple[Any, ...]) -> str:
     if item[0] == "events":
         return f"{len(item[1])} fault events"
     return f"{item[1]} entry"
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
+
+
+def _is_sqlite(path: Path) -> bool:
+    """Does the file at ``path`` still begin as a SQLite database does? (Empty: it may be
+    a new record whose pages are all in its WAL yet; unreadable: cannot tell. Neither is
+    taken for overwritten.)"""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(SQLITE_HEADER))
+    except OSError:
+        return True
+    return not head or head == SQLITE_HEADER

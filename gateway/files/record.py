@@ -440,6 +440,23 @@ class Record:
         row = (wall, t, variable, None, kind, "", detail.replace("\n", " "), self.instance)
         self._write([row])
 
+    def rows(self) -> list[tuple[Any, ...]]:
+        """Every row, oldest first, as :meth:`insert` takes them (the record's writer
+        copies a record that vanished from its path into the one it makes again)."""
+        try:
+            cur = self.conn.execute(
+                "SELECT wall, t, variable, signal, kind, state, detail, instance FROM events "
+                "ORDER BY id"
+            )
+            return [tuple(r) for r in cur]
+        except sqlite3.Error as exc:
+            raise RecordError(f"{self.path}: cannot read the record: {exc}") from exc
+
+    def insert(self, rows: list[tuple[Any, ...]]) -> None:
+        """Rows as :meth:`rows` gives them, in one transaction."""
+        if rows:
+            self._write(rows)
+
     def _write(self, rows: list[tuple[Any, ...]]) -> None:
         try:
             with self.conn:
