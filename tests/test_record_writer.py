@@ -109,6 +109,14 @@ def record_files(path: Path) -> list[Path]:
     return [path, *(Path(f"{path}{s}") for s in ("-wal", "-shm", "-lock"))]
 
 
+def started_then_deleted(writer: RecordWriter) -> None:
+    """A start row written, then every file of the record deleted."""
+    writer.log("start", "", t=1.0)
+    assert wait_for(lambda: writer.stats.written == 1)
+    for p in record_files(writer.path):
+        p.unlink()
+
+
 def kinds(path: Path) -> list[str]:
     return [r.kind for r in read_events(path)]
 
@@ -147,10 +155,7 @@ def test_a_record_whose_path_is_taken_counts_drops_until_it_is_free_and_keeps_th
     of them once the path is free; the text file is never written over."""
     path = tmp_path / "rec.sqlite"
     with RecordWriter(path) as writer:
-        writer.log("start", "", t=1.0)
-        assert wait_for(lambda: writer.stats.written == 1)
-        for p in record_files(path):
-            p.unlink()
+        started_then_deleted(writer)
         if how == "file":
             text = tmp_path / "notes.txt"
             text.write_text("my notes\n")
@@ -179,10 +184,7 @@ def test_a_record_still_away_at_the_stop_has_its_rows_saved_beside_it(
 ) -> None:
     path = tmp_path / "rec.sqlite"
     with RecordWriter(path) as writer:
-        writer.log("start", "", t=1.0)
-        assert wait_for(lambda: writer.stats.written == 1)
-        for p in record_files(path):
-            p.unlink()
+        started_then_deleted(writer)
         path.mkdir()
         writer.append([event(0)])
         writer.log("stop", "", t=2.0)
