@@ -185,7 +185,7 @@ class Loop:
         self._reload_requested = False
         self._reload_job: Job | None = None  # a child process at work
         self._handover: Handover | None = None  # its gateway coming over
-        self._swap_s = SWAP_RESERVE_S  # what the newest swap took (real seconds)
+        self._swaps_s: deque[float] = deque([SWAP_RESERVE_S], maxlen=5)  # recent swaps
         self._switch_interval = sys.getswitchinterval()
         self.running = threading.Event()  # set once the first slot has begun
         #: the slot grid's origin on the loop's clock: slot k ends at started_at + (k+1) * period
@@ -231,6 +231,13 @@ class Loop:
     @property
     def stopping(self) -> bool:
         return self._stop.is_set()
+
+    @property
+    def reload_pending(self) -> bool:
+        """A reload asked for, at work in the reload server, or coming over."""
+        return (
+            self._reload_requested or self._reload_job is not None or (self._handover is not None)
+        )
 
     def install_signal_handlers(self) -> None:
         """SIGTERM/SIGINT -> request_stop, SIGHUP -> request_reload (main thread only)."""
@@ -310,7 +317,7 @@ class Loop:
                     log.debug(
                         "overrun in slot %d: work ended %.3f ms past the deadline, %d skipped",
                         stepper.slot - missed - 1,
-                        self.clock.real_seconds(done - following) * 1e3,
+                        (done - following) / self.clock.speed * 1e3,
                         missed,
                     )
                 if done >= self._rate_check_at:
@@ -366,7 +373,7 @@ class Loop:
         bus = self.bus.buses[i]
         b, marks = bus.stats, self._overload_marks[i]
         cycles, shed = b.backlog_slots - marks[0], b.shed - marks[1]
-        lasted = self.clock.real_seconds(now - since)
+        lasted = (now - since) / self.clock.speed
         text = (
             f"{bus.name}: overload over after {lasted:.1f} s: "
             f"{cycles} cycles with a backlog, {shed} frames shed"
@@ -497,11 +504,11 @@ class Loop:
             log.warning("reload requested, but this loop has no config file to reload")
             return
         self.notifier.reloading()
-        # the helper thread runs multiprocessing's Python code to start the child: hand
-        # the interpreter back to the loop often meanwhile
+        # the reloader's thread runs a little Python to ask the server and read its
+        # answer: hand the interpreter back to the loop often meanwhile
         self._switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(min(self._switch_interval, RELOAD_SWITCH_INTERVAL_S))
-        self._reload_job = self.reloader.start()
+        self._reload_job = self.reloader.start()  # a queue: no wait, no I/O here
 
     def _answered(self, outcome: Outcome, now: float) -> None:
         """The child's answer: an error (or a time bound passed), or a gateway to take over."""
@@ -549,12 +556,13 @@ class Loop:
             return
         if new is None:
             return
-        if left() < 3 * self._swap_s and not handover.stalled(now):
+        swap_s = sorted(self._swaps_s)[len(self._swaps_s) // 2]  # a preempted one aside
+        if left() < 3 * swap_s and not handover.stalled(now):
             return  # the swap in the next slot
         self._handover = None
         mark = time.perf_counter()
         self._swap(new, handover, now)
-        self._swap_s = time.perf_counter() - mark
+        self._swaps_s.append(time.perf_counter() - mark)
 
     def _restore_gc(self) -> None:
         if self._gc_enabled:
@@ -617,7 +625,7 @@ class Loop:
         c.update({f"bus_{k}": v for k, v in b.as_dict().items()})
         if self.record is not None:
             w = self.record.stats
-            c.update(record_dropped=w.dropped, record_errors=w.errors)
+            c.update(record_dropped=w.missing, record_errors=w.errors)
         return c
 
     def status_text(self) -> str:
@@ -632,9 +640,11 @@ class Loop:
         elif self.bus.multi and any(self.bus.lost):
             down = [n for n, lost in zip(self.bus.names, self.bus.lost, strict=True) if lost]
             text += f", bus {', '.join(down)} down"
-        if self.record is not None and (self.record.stats.dropped or self.record.stats.errors):
+        if self.record is not None and (self.record.stats.missing or self.record.stats.errors):
             w = self.record.stats
             text += f", record: {w.dropped} entries dropped, {w.errors} lost to errors"
+            if w.away:
+                text += f", {w.away} kept while it was away from its path"
         return text
 
     def summary_text(self, now: float | None = None) -> str:
