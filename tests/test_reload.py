@@ -304,15 +304,18 @@ def test_a_hundred_sighups_with_bad_huge_bomb_and_good_configs_miss_no_slot(
 
 def test_a_reload_needing_more_memory_than_its_bound_fails_there(tmp_path: Path) -> None:
     """The alias bomb's value, shown in the error, would take gigabytes (2.7 GB seen in
-    the daemon); its worker stops at reload.memory_mb and says so in one line."""
+    the daemon); its worker stops at reload.memory_mb and says so in one line, or the
+    bounded YAML reader (gateway.files.yamlfile) refuses it before, in one line too."""
     files = variants(tmp_path, reload_timeout_s=60.0)
     reloader = Reloader(files["bomb"], timeout_s=60.0, memory_mb=64)
     job = reloader.start()
     assert job.wait(90.0) and job.outcome is not None
     assert job.outcome.payload is None and not job.outcome.abandoned
-    assert job.outcome.error == (
+    assert job.outcome.error in (
         f"{files['bomb']}: needs more than reload.memory_mb = 64 MB to read and build "
-        "(a YAML alias bomb?)"
+        "(a YAML alias bomb?)",
+        f"{files['bomb']}: invalid YAML: more than 1,000,000 values with its aliases "
+        "expanded (an alias bomb?)",
     )
     reloader.close()
 
