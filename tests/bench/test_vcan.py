@@ -618,21 +618,24 @@ def test_flood_of_a_watched_id(cfg: tuple[Any, Any], tmp_path: Path) -> None:
     argv = [*vk.OTHER_NODE, "cangen", vk.IFACE, "-g", "0", "-I", "101", "-L", "4", "-D", "r"]
     run = flood(tmp_path, cfg, argv)
     assert_no_missed_cycle(cfg[1], run)
-    # the excess, counted: one overload episode in the log and in the record, with its
-    # counts of cycles with a backlog and frames shed
-    assert run["log"].count("more input than a cycle can decode") == 1, run["log"]
+    # the excess, counted: overload episodes in the log and in the record (one, or a few:
+    # shedding from the end of each step can clear the backlog for a second mid-flood,
+    # which ends an episode), each with its counts of cycles with a backlog and frames shed
+    starts = run["log"].count("more input than a cycle can decode")
     ends = [e.detail for e in read_events(run["record"]) if e.kind == "overload_end"]
-    assert len(ends) == 1 and " 0 frames shed" not in ends[0], ends
-    # and on the bus: the health frame's shed count since start is the episode's (the
-    # only one: frames are shed only in an overload), saturated at the signal's maximum;
-    # its backlog cycles since start include the episode's and those a slow daemon had
-    # without shedding (measured: 38 since start, 16 in the episode)
-    m = re.search(r"(\d+) cycles with a backlog, (\d+) frames shed", ends[0])
-    assert m, ends[0]
-    cycles, shed = int(m[1]), int(m[2])
+    assert starts >= 1 and len(ends) in (starts, starts - 1), (starts, ends, run["log"])
+    counts = [re.search(r"(\d+) cycles with a backlog, (\d+) frames shed", e) for e in ends]
+    assert ends and all(counts), ends
+    assert all(int(m[2]) > 0 for m in counts if m), ends
+    cycles = sum(int(m[1]) for m in counts if m)
+    shed = sum(int(m[2]) for m in counts if m)
+    # and on the bus: the health frame's shed count since start covers the episodes'
+    # (frames are shed only in an overload; an episode still open at the stop has no end
+    # row yet), saturated at the signal's maximum; its backlog cycles since start include
+    # the episodes' and those a slow daemon had without shedding
     health = [d for t, d in vk.decode(cfg[1], run["frames"], "QV_Health")]
-    assert health[-1]["QV_FramesShed"] == min(shed, 65535) > 0, (health[-1], ends[0])
-    assert health[-1]["QV_BacklogCycles"] >= min(cycles, 255), (health[-1], ends[0])
+    assert health[-1]["QV_FramesShed"] >= min(shed, 65535) > 0, (health[-1], ends)
+    assert health[-1]["QV_BacklogCycles"] >= min(cycles, 255), (health[-1], ends)
     shed_seen = [int(d["QV_FramesShed"]) for d in health]
     assert shed_seen == sorted(shed_seen)  # a count since start never goes back
 
