@@ -164,6 +164,19 @@ def test_replay_options_a_fleet_does_not_pass_on_are_refused(tmp_path, logs, cap
     assert not any(tmp_path.iterdir())
 
 
+def test_a_fleet_is_held_to_the_usable_cores_as_the_sweep_is(tmp_path, logs, capsys):
+    """`--workers 500` on a fleet replay: capped at the cores with the sweep's warning,
+    printed before anything runs (here the config is missing: nothing runs)."""
+    from gateway.tools.cluster import capped_workers
+
+    _, warning = capped_workers(500)
+    missing = tmp_path / "none.yaml"
+    argv = ["replay", str(logs["bias"]), "-c", str(missing), "-o", str(tmp_path / "out")]
+    assert main([*argv, "--workers", "500"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == f"warning: {warning}" and err[1].startswith(f"error: {missing}"), err
+
+
 def test_one_log_without_a_fleet_option_keeps_the_single_replay_layout(tmp_path, logs):
     _single(logs["bias"], tmp_path)
     assert (tmp_path / "bias.summary.json").exists()

@@ -91,3 +91,18 @@ def add_gaps(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="keep the voter state across a gap (default: power-on after each gap)",
     )
+
+
+def capped_workers(workers: int | None, scheduler: str | None = None) -> int | None:
+    """``--workers N`` held to the cores a LocalCluster can use, with the warning printed
+    now, before any work (a scheduler's workers are its own: left as they are)."""
+    if workers is None or scheduler is not None:
+        return workers
+    import sys
+
+    from gateway.tools.cluster import capped_workers as cap
+
+    workers, capped = cap(workers)
+    if capped:
+        print(f"warning: {capped}", file=sys.stderr)
+    return workers

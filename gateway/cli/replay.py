@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from gateway.cli.argtypes import add_gaps, add_progress, times, whole
+from gateway.cli.argtypes import add_gaps, add_progress, capped_workers, times, whole
 from gateway.cli.argtypes import seconds as _seconds
 
 HELP = "replay recorded CAN logs through the gateway (log time) and write what it voted"
@@ -215,7 +215,7 @@ def run_fleet(args: argparse.Namespace) -> int:
         start=args.start,
         stop=args.stop,
         plot=plot,
-        workers=args.workers,
+        workers=capped_workers(args.workers, args.scheduler),
         scheduler=args.scheduler,
         progress=args.progress,
         on_done=done,

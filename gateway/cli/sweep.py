@@ -14,7 +14,7 @@ import argparse
 import math
 import sys
 
-from gateway.cli.argtypes import add_gaps, add_progress, whole
+from gateway.cli.argtypes import add_gaps, add_progress, capped_workers, whole
 from gateway.cli.argtypes import seconds as _seconds
 
 HELP = "try many voter parameter sets on recorded logs and rank them by a score"
@@ -127,13 +127,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {reason if reason.startswith(log) else f'{log}: {reason}'}",
               file=sys.stderr)  # fmt: skip
 
-    workers = args.workers
-    if workers is not None:
-        from gateway.tools.sweep.fleet import capped_workers
-
-        workers, capped = capped_workers(workers)
-        if capped:
-            print(f"warning: {capped}", file=sys.stderr)  # now, not after the sweep
+    workers = capped_workers(args.workers, args.scheduler)  # warned now, not after the sweep
     result = sweep(
         args.config,
         args.logs,

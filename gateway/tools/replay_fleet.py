@@ -39,7 +39,7 @@ from typing import Any
 
 from gateway.errors import InputError, QuadvoteError
 from gateway.files.logs import LogSet, read_logs
-from gateway.files.logs.write import atomic_output
+from gateway.files.logs.write import atomic_output, output_dir
 from gateway.tools.progress import Bar
 from gateway.tools.replay import PROGRESS_EVERY, output_stem, replay
 from gateway.voter.roles import EVENT_ROLES
@@ -408,10 +408,7 @@ def fleet(
         raise InputError("no log files given")
     config_path = str(Path(config).resolve())
     names = [v.name for v in load(config_path, mode=mode).config.variables]  # checked once
-    out = Path(outdir)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(outdir)
     units = plan(logs, out)
     spec = FleetSpec(config_path, mode, fmt, channel, start, stop, plot)
     outcomes: dict[int, LogOutcome] = {}
