@@ -75,14 +75,3 @@ def _isatty(stream: Any) -> bool:
         return bool(stream.isatty())
     except (AttributeError, ValueError):
         return False
-
-
-class Bar(Progress):
-    """A bar counted by increments (``update(n)``), no total or a known one: the fleet's
-    bars of logs done and of frames read as the workers report them."""
-
-    def __init__(self, enabled: bool | None, unit: str, total: int | None) -> None:
-        super().__init__(enabled, total, unit=unit)
-
-    def update(self, n: int) -> None:
-        self.add(n)

@@ -40,7 +40,7 @@ from typing import Any
 from gateway.errors import InputError, QuadvoteError
 from gateway.files.logs import LogSet, read_logs
 from gateway.files.logs.write import atomic_output, output_dir
-from gateway.tools.progress import Bar
+from gateway.tools.progress import Progress
 from gateway.tools.replay import PROGRESS_EVERY, output_stem, replay
 from gateway.voter.roles import EVENT_ROLES
 
@@ -335,8 +335,8 @@ class _Bars:
     """Two bars: logs done (of all) and frames read (of every log running)."""
 
     def __init__(self, enabled: bool | None, logs: int) -> None:
-        self.logs = Bar(enabled, " logs", logs)
-        self.frames = Bar(enabled, " frames", None)
+        self.logs = Progress(enabled, logs, unit=" logs")
+        self.frames = Progress(enabled, None, unit=" frames")
         self._seen: dict[int, int] = {}
 
     def seen(self, index: int, n: int) -> None:
@@ -344,12 +344,12 @@ class _Bars:
         gain = n - self._seen.get(index, 0)
         if gain > 0:
             self._seen[index] = n
-            self.frames.update(gain)
+            self.frames.add(gain)
 
     def done(self, outcome: LogOutcome) -> None:
         if outcome.summary is not None:
             self.seen(outcome.unit.index, int(outcome.summary["frames_in"]))
-        self.logs.update(1)
+        self.logs.add(1)
         self.logs.note(Path(outcome.unit.path).name)
 
     def close(self) -> None:
