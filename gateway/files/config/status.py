@@ -85,7 +85,8 @@ STATUS_ROLES: tuple[StatusRole, ...] = (
         "RecordDropped",
         8,
         False,
-        "Maintenance record entries lost to a full queue.",
+        "Record entries not in the record at its path: lost to a full queue, or held "
+        "while the record was gone.",
         generated=False,
     ),
     StatusRole(
