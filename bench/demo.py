@@ -12,7 +12,11 @@ loop, the player, the listener, the live view drawn as in a terminal, into
   process over the run;
 * the cycles the run did not keep (skipped, or voted on late or stale frames:
   the demo's own bound), the loop's overruns and late wake-ups, and the cause
-  the summary names when a run misses real time.
+  the summary names when a run misses real time;
+* the margin: for each slot, the least time from the send of one of its sensor
+  frames to its deadline (half a period when the player is on time), its
+  distribution, the player's and the loop's worst wake-up, and of the stale
+  cycles how many the player sent late and how many the loop took late.
 
     python bench/demo.py                    # 5 runs at the default speed
     python bench/demo.py --speed 1 --runs 1
@@ -26,6 +30,8 @@ import statistics
 import sys
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -53,7 +59,17 @@ def one(speed: float, live_view: bool) -> dict[str, Any]:
     rt = live.realtime
     n = max(1, live.loop.stats.steps)
     out: dict[str, Any] = {f"{k}_ms": live.cpu.get(k, 0.0) / n * 1e3 for k in PARTS}
+    # the margin of each slot: its frames' least time from send to deadline, real ms
+    margin = live.send_margin[np.isfinite(live.send_margin)] / speed * 1e3
+    lateness = np.array(live.loop.stats.lateness_s) / speed * 1e3
     out.update(
+        margin=(
+            f"margin min {margin.min():.2f} p0.1 {np.percentile(margin, 0.1):.2f} "
+            f"p1 {np.percentile(margin, 1):.2f} p50 {np.median(margin):.2f} of "
+            f"{rt.half_period_s * 1e3:.2f} ms; player late max {rt.max_send_late_s * 1e3:.2f}; "
+            f"loop late p99 {np.percentile(lateness, 99):.2f} max {lateness.max():.2f} ms"
+        ),
+        sent_late=len(rt.sent_late),
         off=rt.off,
         skipped=len(rt.skipped),
         stale=len(rt.stale),
@@ -83,6 +99,10 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{k + 1:>3} {cpu}   {'':19} {r['off']:4} {r['skipped']:4} {r['stale']:5} "
             f"{r['overruns']:4} {r['late']:5} {r['held']:5.1f}x  {r['load']}"
+        )
+        print(
+            f"    {r['margin']}; not kept: {r['skipped']} skipped, {r['sent_late']} sent late "
+            f"by the player, {r['stale'] - r['sent_late']} taken late by the loop"
         )
         if r["cause"]:
             print(f"    {r['cause']}")

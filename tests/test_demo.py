@@ -21,6 +21,7 @@ import yaml
 from kit import ROOT
 
 from gateway.cli import main
+from gateway.cli.demo import SPEED_DEFAULT
 from gateway.daemon.builder import build
 from gateway.files.config import default_config
 from gateway.tools.demo import paper
@@ -352,6 +353,35 @@ def test_a_stalled_run_says_it_did_not_keep_real_time() -> None:
     assert "frames came later than their timeout while the machine stalled" in flat
 
 
+def test_a_stale_cycle_says_whether_the_sensors_or_the_loop_were_late() -> None:
+    """The player's send times tell the two apart: a stale slot one of whose frames was
+    sent after its deadline is the sensors' lateness; the others the loop's."""
+    r = virtual(duration_s=15.0)
+    live = run_virtual(build(default_config()), stalled(r, 1300, 10, 2.5 * PERIOD), r.origin, 1500)
+    expected = expected_inputs(r.gw, r.frames, r.origin, r.sim.n_cycles)
+    margin = np.full(1500, PERIOD / 2 / 2.0)  # every frame sent at its time, at 2x
+    margin[1300:1304] = -0.0002  # four slots' frames sent after their deadlines
+    rt = check_real_time(
+        live, expected, speed=2.0, stats=Stats(), timeouts=0, wall_s=7.5,
+        send_margin=margin, send_late_s=0.0027,
+    )  # fmt: skip
+    assert rt.timed_sends and rt.sent_late == [k for k in rt.stale if 1300 <= k < 1304]
+    took = len(rt.stale) - len(rt.sent_late)
+    assert len(rt.sent_late) == 4 and took > 0
+    flat = " ".join(summary(live, r.sim.fault_intervals(), header="t", realtime=rt).split())
+    assert (
+        "in 4 of them a sensor frame was sent after its cycle's deadline (the sensors' player "
+        "woke up late: at worst 2.7 ms after a frame's time, where a frame has 2.50 ms before "
+        f"its deadline), in {took} the frames were on the bus in time and the loop took them "
+        "after the deadline"
+    ) in flat
+    # without the send times nothing is said about who was late
+    rt = check_real_time(live, expected, speed=2.0, stats=Stats(), timeouts=0, wall_s=7.5)
+    assert not rt.timed_sends and "sensors' player" not in summary(
+        live, r.sim.fault_intervals(), header="t", realtime=rt
+    )
+
+
 def test_an_interrupted_run_is_checked_as_far_as_it_went() -> None:
     r = virtual(duration_s=15.0)
     half = Timeline(r.gw, r.sim.n_cycles)
@@ -392,9 +422,9 @@ def test_the_live_demo_says_whether_it_kept_real_time(
     assert "What happened" not in err and out.startswith("quadvote demo:")
     # the calibration is stated before the run, at the default speed
     assert re.search(r"calibration: the fastest speed this machine held in 200 cycles", err)
-    assert "playing at 2x" in " ".join(err.split())
+    assert f"playing at {SPEED_DEFAULT:g}x" in " ".join(err.split())
     flat = " ".join(out.split())
-    if "Real time: kept at 2x" in flat:
+    if f"Real time: kept at {SPEED_DEFAULT:g}x" in flat:
         assert rows(out) == rows(run.text(width=100))
     else:
         m = re.search(r"could not keep real time for (\d+) of 4000 cycles", flat)
@@ -406,6 +436,8 @@ def test_the_live_demo_says_whether_it_kept_real_time(
             flat,
         )
         assert "The paper's times: 9 of the 9 it gives met within 0.3 s." in out
+        if "voted late or stale frames" in flat:  # which was late: the sensors or the loop
+            assert re.search(r"in \d+ of them a sensor frame was sent after its cycle's", flat)
     counters = re.search(r"Counters: (\d+) cycles voted", flat)
     assert counters and 0 < int(counters.group(1)) <= 4000
     assert "each equal to the frame sent" in flat

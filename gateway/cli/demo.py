@@ -38,7 +38,7 @@ from typing import Any, TextIO
 
 HELP = "play the paper's section 4 scenario through the gateway on a virtual bus"
 
-SPEED_DEFAULT = 2.0
+SPEED_DEFAULT = 1.0
 #: the live view's refresh interval in a terminal (real seconds)
 REFRESH_S = 0.1
 
@@ -212,13 +212,16 @@ class _Live:
         #: CPU seconds each part used during the run (thread time, robust to load)
         self.cpu: dict[str, float] = {}
         self.blame: Any = None  # the likely cause, when the run missed real time
+        self.send_margin: Any = None  # per slot: its frames' least time before the deadline
 
     def run(self) -> int:
         import can
+        import numpy as np
 
         from gateway.canbus.bus import GatewayBus
         from gateway.canbus.clock import Clock
         from gateway.daemon.loop import Loop
+        from gateway.daemon.rt import set_timer_slack
         from gateway.tools.demo.calibrate import CYCLES, calibrate
         from gateway.tools.demo.machine import Sampler
         from gateway.tools.demo.timeline import check_real_time, expected_inputs
@@ -276,9 +279,23 @@ class _Live:
             lambda: bench, bench, name=f"virtual:{channel} (sensors)", clock=clock
         )
         pacer = Pacer(1.0, clock=clock.now, sleep=lambda s: time.sleep(clock.real_seconds(s)))
-        self.player = player = Player(sensor_bus, pacer)
+        # per slot, the least time from the send of one of its frames to its deadline (loop
+        # clock): which of the two was late, the sensors or the loop, when a cycle is stale
+        self.send_margin = margin = np.full(slots, np.inf)
+        origin, now_of = self.origin, clock.now
+
+        def sent(msg: Any, t: float) -> None:
+            k = int((t - origin) // period)
+            if 0 <= k < slots:
+                left = (loop.started_at or 0.0) + (k + 1) * period - now_of()
+                if left < margin[k]:
+                    margin[k] = left
+
+        self.player = player = Player(sensor_bus, pacer, on_sent=sent)
 
         def sensors() -> None:
+            # the sensors' wake-ups as the loop's: no timer slack (Linux adds 50 us)
+            set_timer_slack()
             if not loop.running.wait(30.0):
                 return
             pacer.wall0, pacer.t0 = loop.started_at, self.origin  # phase-locked to the slots
@@ -373,6 +390,8 @@ class _Live:
             timeouts=loop.pipeline.stats.timeouts,
             wall_s=wall,
             upto=loop.stepper.slot,  # the slots it reached (all, unless interrupted)
+            send_margin=self.send_margin / args.speed,
+            send_late_s=player.stats.max_late_s / args.speed,  # the pacer's: loop clock
         )
         if not self.realtime.kept:
             self.blame = self._blame(sampler)

@@ -405,7 +405,7 @@ def real_time_lines(
         parts.append(
             f"{len(rt.stale)} cycles voted late or stale frames (a sensor's frame arrived "
             f"after its cycle was voted, or more than its {rt.timeout_s:g} s timeout before; "
-            f"{rt.timeouts} lane-cycles timed out and were voted invalid)"
+            f"{rt.timeouts} lane-cycles timed out and were voted invalid)" + _who_was_late(rt)
         )
     when = (
         ""
@@ -437,6 +437,24 @@ def real_time_lines(
     if blame is not None:
         lines += _wrap(blame.line(), width)
     return lines
+
+
+def _who_was_late(rt: RealTime) -> str:
+    """Of the stale cycles: how many the sensors sent late, how many the loop took late."""
+    if not rt.timed_sends or not rt.stale:
+        return ""
+    sent, took = len(rt.sent_late), len(rt.stale) - len(rt.sent_late)
+    text = (
+        f"; in {sent} of them a sensor frame was sent after its cycle's deadline (the "
+        f"sensors' player woke up late: at worst {rt.max_send_late_s * 1e3:.1f} ms after a "
+        f"frame's time, where a frame has {rt.half_period_s * 1e3:.2f} ms before its deadline)"
+    )
+    if took:
+        text += (
+            f", in {took} the frames were on the bus in time and the loop took them after "
+            "the deadline"
+        )
+    return text
 
 
 def _kinds(timeline: Timeline) -> set[str]:

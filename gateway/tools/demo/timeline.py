@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import can
@@ -271,6 +271,13 @@ class RealTime:
     timeout_s: float
     wall_s: float  # how long the live run took
     max_late_s: float = 0.0  # the loop's latest wake-up at a deadline, in real seconds
+    #: the stale slots one of whose own sensor frames was sent after the slot's deadline
+    #: (the sensors' player woke up late); the others' frames were on the bus in time and
+    #: the loop took them after the deadline. Empty when the sends were not timed.
+    sent_late: list[int] = field(default_factory=list)
+    timed_sends: bool = False  # whether ``sent_late`` was measured
+    half_period_s: float = math.nan  # a frame's margin before its deadline, real seconds
+    max_send_late_s: float = 0.0  # the sensors' latest send after a frame's time, real seconds
 
     @property
     def off(self) -> int:
@@ -296,10 +303,15 @@ def check_real_time(
     timeouts: int,
     wall_s: float,
     upto: int | None = None,
+    send_margin: np.ndarray | None = None,
+    send_late_s: float = 0.0,
 ) -> RealTime:
     """Compare each live cycle's inputs with what its slot votes on a virtual clock.
 
-    ``upto``: the slots the run reached (an interrupted run), default all of them."""
+    ``upto``: the slots the run reached (an interrupted run), default all of them.
+    ``send_margin``: per slot, the least time (real seconds) from the send of one of its
+    sensor frames to its deadline (negative: sent after it), to tell a late sender from
+    a late loop; ``send_late_s``: the sensors' latest send after a frame's time."""
     n = timeline.slots if upto is None else max(0, min(upto, timeline.slots))
     values, valid = expected[0][:n], expected[1][:n]
     stepped = timeline.stepped[:n]
@@ -308,6 +320,10 @@ def check_real_time(
     same_values = (live == values) | (np.isnan(live) & np.isnan(values))
     same = same_values.all(axis=(1, 2)) & (timeline.valid_in[:n] == valid).all(axis=(1, 2))
     stale = np.flatnonzero(stepped & ~same).tolist()
+    sent_late: list[int] = []
+    if send_margin is not None:
+        margin = np.asarray(send_margin, dtype=float)[:n]
+        sent_late = [k for k in stale if k < len(margin) and margin[k] < 0]
     timeout_s = min(
         (s.timeout_s for v in timeline.config.variables for s in v.sensors), default=math.nan
     )
@@ -322,4 +338,8 @@ def check_real_time(
         timeout_s=timeout_s,
         wall_s=wall_s,
         max_late_s=float(getattr(stats, "max_lateness_s", 0.0)) / speed,
+        sent_late=sent_late,
+        timed_sends=send_margin is not None,
+        half_period_s=timeline.period / 2 / speed,
+        max_send_late_s=send_late_s,
     )
