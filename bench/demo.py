@@ -20,14 +20,19 @@ loop, the player, the listener, the live view drawn as in a terminal, into
 
     python bench/demo.py                    # 5 runs at the default speed
     python bench/demo.py --speed 1 --runs 1
+    python bench/demo.py --speed 2 --runs 0 --wakeups 4000   # the machine's wake-up tail
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import queue
 import statistics
 import sys
+import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -82,12 +87,76 @@ def one(speed: float, live_view: bool) -> dict[str, Any]:
     return out
 
 
+def wakeups(speed: float, cycles: int, beside: bool) -> str:
+    """How late one Python thread wakes up on the demo's grid, with nothing of the demo.
+
+    The thread sleeps to the middle of each slot as the player does (``period / speed``
+    real seconds apart); ``beside``: with a second thread that does what the loop does
+    in a cycle's CPU (0.4 ms of Python at the slot's end, woken by each of the four frames
+    the first puts on a queue). The machine's own wake-up tail, apart from the demo's.
+    """
+    period = 0.01 / speed
+    frames: queue.Queue[int] = queue.Queue()
+    late: list[float] = []
+    t0 = time.monotonic() + 0.05
+
+    def sleeper() -> None:
+        for k in range(cycles):
+            due = t0 + (k + 0.5) * period
+            now = time.monotonic()
+            while now < due:
+                time.sleep(due - now)
+                now = time.monotonic()
+            late.append(now - due)
+            if beside:
+                for i in range(4):
+                    frames.put(i)
+
+    def loop() -> None:
+        x = np.zeros(100)
+        for k in range(cycles):
+            deadline = t0 + (k + 1) * period
+            while (left := deadline - time.monotonic()) > 0:
+                with contextlib.suppress(queue.Empty):
+                    frames.get(timeout=left)
+            end = time.thread_time() + 0.0004
+            while time.thread_time() < end:
+                x += 1
+
+    threads = [threading.Thread(target=sleeper)] + (
+        [threading.Thread(target=loop)] if beside else []
+    )
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    ms = np.array(late) * 1e3
+    half = period / 2 * 1e3
+    return (
+        f"a lone thread's wake-ups at {speed:g}x{' beside a loop-like thread' if beside else ''}: "
+        f"p50 {np.median(ms):.3f} p99 {np.percentile(ms, 99):.2f} p99.9 "
+        f"{np.percentile(ms, 99.9):.2f} max {ms.max():.2f} ms; later than half a period "
+        f"({half:.2f} ms): {(ms > half).sum()} of {cycles}; load {load_avg()}"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--speed", type=float, default=SPEED_DEFAULT)
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--no-live", action="store_true", help="without the live view")
+    ap.add_argument(
+        "--wakeups",
+        type=int,
+        default=0,
+        metavar="N",
+        help="first, N cycles of a lone sleeping thread on the demo's grid, alone and beside "
+        "a loop-like thread (the machine's own wake-up tail)",
+    )
     a = ap.parse_args(argv)
+    if a.wakeups:
+        print(wakeups(a.speed, a.wakeups, beside=False))
+        print(wakeups(a.speed, a.wakeups, beside=True))
     print(f"quadvote demo at {a.speed:g}x, {a.runs} runs, live view {not a.no_live}")
     head = " ".join(f"{p:>8}" for p in PARTS)
     print(f"{'run':>3} {head}   (CPU ms per cycle)   off skip stale over  late  held  load")
@@ -106,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         if r["cause"]:
             print(f"    {r['cause']}")
+    if not rows:
+        return 0
     med = " ".join(f"{statistics.median(float(r[f'{p}_ms']) for r in rows):8.3f}" for p in PARTS)
     print(f"med {med}")
     print(f"runs that kept real time: {sum(1 for r in rows if r['off'] == 0)} of {len(rows)}")
