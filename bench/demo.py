@@ -41,6 +41,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gateway.cli.demo import SPEED_DEFAULT, Setup, _Live
+from gateway.daemon import rt
+from gateway.daemon.loop import Loop
 from gateway.tools.demo.view import Terminal
 
 PARTS = ("loop", "record", "view", "player", "listener", "process")
@@ -153,11 +155,31 @@ def main(argv: list[str] | None = None) -> int:
         help="first, N cycles of a lone sleeping thread on the demo's grid, alone and beside "
         "a loop-like thread (the machine's own wake-up tail)",
     )
+    ap.add_argument(
+        "--slice",
+        choices=("sensors", "both", "none"),
+        default="sensors",
+        help="which threads ask for the short scheduler slice (gateway.daemon.rt.set_slice): "
+        "the sensors' as the demo does, also the loop's, or none; to compare",
+    )
     a = ap.parse_args(argv)
+    if a.slice == "none":
+        rt.set_slice = lambda ns=100_000: False
+    elif a.slice == "both":
+        run = Loop.run
+
+        def sliced(self: Loop, duration: float | None = None) -> Any:
+            rt.set_slice()
+            return run(self, duration)
+
+        Loop.run = sliced  # type: ignore[method-assign]
     if a.wakeups:
         print(wakeups(a.speed, a.wakeups, beside=False))
         print(wakeups(a.speed, a.wakeups, beside=True))
-    print(f"quadvote demo at {a.speed:g}x, {a.runs} runs, live view {not a.no_live}")
+    print(
+        f"quadvote demo at {a.speed:g}x, {a.runs} runs, live view {not a.no_live}, "
+        f"short slice: {a.slice}"
+    )
     head = " ".join(f"{p:>8}" for p in PARTS)
     print(f"{'run':>3} {head}   (CPU ms per cycle)   off skip stale over  late  held  load")
     rows = []

@@ -6,6 +6,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from gateway.daemon import rt
 
 
@@ -78,3 +80,42 @@ def test_cpu_latency_without_the_device_is_a_warning(tmp_path) -> None:
     assert result.applied == [] and len(result.warnings) == 1
     assert result.warnings[0].startswith("cpu_dma_latency_us: cannot open")
     assert "\n" not in result.warnings[0]
+
+
+def test_a_short_slice_is_asked_for_this_thread_only() -> None:
+    """set_slice() sets this thread's sched_attr.sched_runtime (read back with
+    sched_getattr) and leaves its policy, nice value and the other threads alone."""
+    import ctypes
+    import ctypes.util
+    import platform
+    import threading
+
+    getattr_nr = {"x86_64": 315, "aarch64": 275}.get(platform.machine())
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+
+    def runtime() -> tuple[int, int, int]:
+        buf = ctypes.create_string_buffer(rt.SCHED_ATTR.size)
+        assert libc.syscall(getattr_nr, 0, buf, rt.SCHED_ATTR.size, 0) == 0
+        _size, policy, _flags, nice, _prio, ns, *_ = rt.SCHED_ATTR.unpack(buf.raw)
+        return policy, nice, ns
+
+    seen: dict[str, object] = {}
+
+    def thread() -> None:
+        os.setpriority(os.PRIO_PROCESS, 0, os.getpriority(os.PRIO_PROCESS, 0) + 1)
+        before = runtime()
+        seen["ok"] = rt.set_slice(200_000)
+        seen["before"], seen["after"] = before, runtime()
+
+    if getattr_nr is None:
+        pytest.skip(f"sched_getattr's number on {platform.machine()} not known to this test")
+    main_before = runtime()
+    t = threading.Thread(target=thread)
+    t.start()
+    t.join()
+    if not seen["ok"]:
+        pytest.skip("sched_setattr refused here")
+    before, after = seen["before"], seen["after"]
+    assert isinstance(before, tuple) and isinstance(after, tuple)
+    assert after == (before[0], before[1], 200_000)  # policy and nice kept
+    assert runtime() == main_before  # another thread's untouched

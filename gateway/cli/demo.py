@@ -221,7 +221,7 @@ class _Live:
         from gateway.canbus.bus import GatewayBus
         from gateway.canbus.clock import Clock
         from gateway.daemon.loop import Loop
-        from gateway.daemon.rt import set_timer_slack
+        from gateway.daemon.rt import set_slice, set_timer_slack
         from gateway.tools.demo.calibrate import CYCLES, calibrate
         from gateway.tools.demo.machine import Sampler
         from gateway.tools.demo.timeline import check_real_time, expected_inputs
@@ -294,8 +294,12 @@ class _Live:
         self.player = player = Player(sensor_bus, pacer, on_sent=sent)
 
         def sensors() -> None:
-            # the sensors' wake-ups as the loop's: no timer slack (Linux adds 50 us)
+            # the sensors' wake-ups as the loop's: no timer slack (Linux adds 50 us); and a
+            # short scheduler slice: their sends, 0.1 ms a slot, are run sooner when they
+            # wake among other processes (the loop's 0.5 ms cycle would be cut, holding the
+            # interpreter lock: docs/benchmarks.md)
             set_timer_slack()
+            set_slice()
             if not loop.running.wait(30.0):
                 return
             pacer.wall0, pacer.t0 = loop.started_at, self.origin  # phase-locked to the slots

@@ -16,6 +16,7 @@ import ctypes
 import ctypes.util
 import logging
 import os
+import platform
 import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -27,6 +28,9 @@ MCL_CURRENT = 1
 MCL_FUTURE = 2
 #: <linux/prctl.h>
 PR_SET_TIMERSLACK = 29
+#: sched_setattr(2)'s number by machine (<asm/unistd.h>); struct sched_attr, version 1
+SYS_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274, "i686": 351, "armv7l": 380}
+SCHED_ATTR = struct.Struct("=IIQiIQQQII")
 #: the PM QoS device: while a process holds it open with a value written, no CPU
 #: enters an idle state whose exit latency exceeds that many microseconds
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
@@ -95,6 +99,33 @@ def set_timer_slack(ns: int = 1) -> bool:
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
         return bool(libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0)
+    except (OSError, AttributeError):
+        return False
+
+
+def set_slice(ns: int = 100_000) -> bool:
+    """Ask the scheduler for a short time slice for this thread (EEVDF, Linux 6.12+).
+
+    ``sched_attr.sched_runtime`` of a normal (SCHED_OTHER) thread is the slice it asks
+    for: a thread with a shorter slice than the one running gets a nearer virtual
+    deadline and is run sooner when it wakes up, without more CPU than its fair share.
+    Unprivileged, per thread (docs/benchmarks.md: the demo's figures). Older kernels
+    ignore the field; False where the call is not available or is refused, or the
+    thread is not a normal one (a SCHED_FIFO thread keeps its policy). The thread's
+    nice value is kept.
+    """
+    number = SYS_SCHED_SETATTR.get(platform.machine())
+    if number is None:
+        return False
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            return False
+        nice = os.getpriority(os.PRIO_PROCESS, 0)  # the calling thread's, on Linux
+        attr = ctypes.create_string_buffer(
+            SCHED_ATTR.pack(SCHED_ATTR.size, 0, 0, nice, 0, ns, 0, 0, 0, 0)
+        )
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return bool(libc.syscall(number, 0, attr, 0) == 0)
     except (OSError, AttributeError):
         return False
 
