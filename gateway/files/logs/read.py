@@ -142,6 +142,7 @@ class LogReport:
     skipped_objects: dict[str, int] = field(default_factory=dict)  # BLF bus events dropped
     other_objects: dict[str, int] = field(default_factory=dict)  # BLF markers, text ...
     notes: list[str] = field(default_factory=list)
+    reader: str = "python-can"  # which reader read it (gateway.files.logs.bulk)
 
     def warnings(self) -> list[str]:
         """One line each, naming the file: what a user must know about this log."""

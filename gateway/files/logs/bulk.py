@@ -1,0 +1,798 @@
+"""Bulk log readers: a log's frames as numpy arrays, a chunk at a time (the columnar replay).
+
+python-can's readers build one ``can.Message`` per frame, which costs more than the
+parse itself. The readers here parse the common formats straight into arrays
+(:class:`Frames`: time, id, flags, DLC, data, channel):
+
+* **BLF**: the container loop, corruption and truncation checks are those of
+  :class:`gateway.files.logs.blf.AuditedBLFReader`; only a container's objects are
+  parsed differently: every ``LOBJ`` signature is found with numpy, and when they
+  chain object after object (each next one within 8 bytes of the end of the one
+  before, as python-can's reader looks for it) the fields of CAN_MESSAGE,
+  CAN_MESSAGE2, CAN_ERROR_EXT, CAN_FD_MESSAGE and CAN_FD_MESSAGE_64 objects are
+  gathered at their offsets, as python-can's ``_parse_data`` reads them. A container
+  that does not chain (a signature inside a payload, an odd object), or a field
+  python-can would read differently (a timestamp of 2**53 or more, an FD-64 object
+  whose data does not fit), goes through python-can's own parse, frames turned into
+  arrays.
+* **candump** ``.log``: the lines python-can's ``CanutilsLogReader`` takes, parsed
+  with plain string operations (no ``Message``); the error-class frames that
+  python-can returns as extended data frames are marked for
+  :mod:`gateway.files.logs.read`'s fix, as the per-frame path does.
+* **ASC**: the classic and CAN FD frame lines, error frames and the header lines of
+  python-can's ``ASCReader``.
+
+Anything a bulk reader does not take (another format, an unknown line, a parse
+error) is read by python-can: the file is opened again with python-can's reader,
+the frames already delivered are skipped, and the rest comes from it, so the result
+is python-can's in every case (``tests/test_logs_bulk.py`` checks every log of the
+repository and generated ones with error, remote, FD and extended frames against
+``can.LogReader``, frame for frame). :attr:`BulkSource.reader` says which reader
+read the file, the replay's summary shows it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import struct
+import zlib
+from collections import Counter
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+from can.io import blf as _canblf
+
+from gateway.errors import InputError
+from gateway.files.logs import blf as _blf
+from gateway.files.logs.read import (
+    _CAN_ERR_FLAG,
+    FORMAT_NAMES,
+    LogSource,
+    _capture_skips,
+    _Lines,
+    _one_line,
+    _open,
+    channel_name,
+)
+
+#: frames per chunk of the text readers and of python-can's fallback
+CHUNK = 32_768
+
+# flag bits of Frames.flags
+EXT = 1
+REMOTE = 2
+ERROR = 4
+FD = 8
+BRS = 16
+ESI = 32
+RX = 64
+#: candump: python-can returned an error-class frame as an extended data frame; the
+#: source marks it an error frame (gateway.files.logs.read._fix_candump_error)
+ERR_CLASS = 128
+
+_CAN_ERR_BUSERROR = 0x00000080
+_FD_LEN = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64] + [64] * 240, np.uint8)
+
+
+@dataclass
+class Frames:
+    """A run of frames as arrays; ``data[i, :length[i]]`` is frame i's payload."""
+
+    t: np.ndarray  # float64 seconds
+    can_id: np.ndarray  # uint32, without the extended flag
+    flags: np.ndarray  # uint8, EXT | REMOTE | ERROR | FD | BRS | ESI | RX
+    dlc: np.ndarray  # int16: python-can's Message.dlc
+    length: np.ndarray  # int16: len(Message.data)
+    data: np.ndarray  # (N, 8) or (N, 64) uint8
+    channel: np.ndarray  # int32 index into ``channels``
+    channels: list[Any]  # python-can's channel values
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def key(self) -> np.ndarray:
+        """The frame key of :func:`gateway.canbus.dbc.frame_key`: id | 0x80000000 if extended."""
+        return self.can_id | ((self.flags & EXT).astype(np.uint32) << np.uint32(31))
+
+    def take(self, index: Any) -> Frames:
+        """The frames selected by ``index`` (a mask, a slice or indices)."""
+        return Frames(
+            self.t[index], self.can_id[index], self.flags[index], self.dlc[index],
+            self.length[index], self.data[index], self.channel[index], self.channels,
+        )  # fmt: skip
+
+    def payload(self, i: int) -> bytes:
+        return self.data[i, : self.length[i]].tobytes()
+
+    def message(self, i: int, t: float | None = None) -> can.Message:
+        """Frame ``i`` as python-can's reader builds it (the per-frame writers, tests)."""
+        f = int(self.flags[i])
+        return can.Message(
+            timestamp=float(self.t[i]) if t is None else t,
+            arbitration_id=int(self.can_id[i]),
+            is_extended_id=bool(f & EXT),
+            is_remote_frame=bool(f & REMOTE),
+            is_error_frame=bool(f & ERROR),
+            channel=self.channels[int(self.channel[i])],
+            dlc=int(self.dlc[i]),
+            data=self.payload(i),
+            is_fd=bool(f & FD),
+            is_rx=bool(f & RX),
+            bitrate_switch=bool(f & BRS),
+            error_state_indicator=bool(f & ESI),
+            check=False,
+        )
+
+    def messages(self) -> Iterator[can.Message]:
+        for i in range(len(self)):
+            yield self.message(i)
+
+    @classmethod
+    def empty(cls, width: int = 8) -> Frames:
+        return cls(
+            np.zeros(0), np.zeros(0, np.uint32), np.zeros(0, np.uint8), np.zeros(0, np.int16),
+            np.zeros(0, np.int16), np.zeros((0, width), np.uint8), np.zeros(0, np.int32), [],
+        )  # fmt: skip
+
+    @classmethod
+    def from_messages(cls, msgs: Sequence[can.Message], marks: Sequence[int] = ()) -> Frames:
+        """python-can's frames as arrays (``marks``: extra flag bits per frame)."""
+        n = len(msgs)
+        width = 64 if any(len(m.data or b"") > 8 for m in msgs) else 8
+        data = np.zeros((n, width), np.uint8)
+        flags = np.zeros(n, np.uint8)
+        chan_index: dict[Any, int] = {}
+        chans = np.zeros(n, np.int32)
+        lengths = np.zeros(n, np.int16)
+        for i, m in enumerate(msgs):
+            d = m.data or b""
+            if d:
+                data[i, : len(d)] = np.frombuffer(bytes(d), np.uint8)
+            lengths[i] = len(d)
+            flags[i] = (
+                (EXT if m.is_extended_id else 0) | (REMOTE if m.is_remote_frame else 0)
+                | (ERROR if m.is_error_frame else 0) | (FD if m.is_fd else 0)
+                | (BRS if m.bitrate_switch else 0) | (ESI if m.error_state_indicator else 0)
+                | (RX if m.is_rx else 0)
+            )  # fmt: skip
+            key = (type(m.channel), m.channel)
+            c = chan_index.get(key)  # type: ignore[arg-type]
+            if c is None:
+                c = chan_index[key] = len(chan_index)  # type: ignore[index]
+            chans[i] = c
+        for i, mark in enumerate(marks):
+            flags[i] |= mark
+        return cls(
+            np.array([m.timestamp for m in msgs], np.float64),
+            np.array([m.arbitration_id for m in msgs], np.uint32).reshape(n),
+            flags,
+            np.array([m.dlc for m in msgs], np.int16).reshape(n),
+            lengths,
+            data,
+            chans,
+            [v for _, v in chan_index],
+        )
+
+
+def concat(parts: Sequence[Frames]) -> Frames:
+    """One run of several (their channel tables merged)."""
+    parts = [p for p in parts if len(p)]
+    if not parts:
+        return Frames.empty()
+    if len(parts) == 1:
+        return parts[0]
+    width = max(p.data.shape[1] for p in parts)
+    table: dict[Any, int] = {}
+    chans = []
+    for p in parts:
+        remap = np.array(
+            [table.setdefault((type(v), v), len(table)) for v in p.channels] or [0], np.int32
+        )
+        chans.append(remap[p.channel])
+    data = [
+        p.data if p.data.shape[1] == width else np.pad(p.data, ((0, 0), (0, width - p.data.shape[1])))
+        for p in parts
+    ]
+    return Frames(
+        np.concatenate([p.t for p in parts]), np.concatenate([p.can_id for p in parts]),
+        np.concatenate([p.flags for p in parts]), np.concatenate([p.dlc for p in parts]),
+        np.concatenate([p.length for p in parts]), np.concatenate(data),
+        np.concatenate(chans), [v for _, v in table],
+    )  # fmt: skip
+
+
+def _channels_of(raw: np.ndarray, offset: int) -> tuple[np.ndarray, list[Any]]:
+    values, index = np.unique(raw, return_inverse=True)
+    return index.astype(np.int32), [int(v) - offset for v in values]
+
+
+# -- BLF ---------------------------------------------------------------------------------
+
+
+def _u(b: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
+    """Little-endian unsigned integers of ``width`` bytes at offsets ``at`` of ``b``."""
+    out = b[at].astype(np.uint64)
+    for k in range(1, width):
+        out |= b[at + k].astype(np.uint64) << np.uint64(8 * k)
+    return out
+
+
+class _Irregular(Exception):
+    """A container the array parse does not take: python-can's parse reads it."""
+
+
+class BulkBLFReader(_blf.AuditedBLFReader):
+    """:class:`AuditedBLFReader` whose containers come out as :class:`Frames`."""
+
+    def _container(self, data: bytes, offset: int) -> Iterator[Any]:  # type: ignore[override]
+        full = self._tail + data if self._tail else data
+        try:
+            frames, end, kinds = self._parse_arrays(full)
+        except _Irregular:
+            # python-can's parse (the parent's, which prepends the tail itself); the frames
+            # before an error in it are kept, as the per-frame path keeps them
+            msgs: list[can.Message] = []
+            try:
+                msgs.extend(super()._container(data, offset))
+            finally:
+                if msgs:
+                    yield Frames.from_messages(msgs)
+            return
+        self._tail = full[end:]
+        self.frames += len(frames)
+        self.objects.update(kinds)
+        if len(frames):
+            yield frames
+
+    def _parse_arrays(self, data: bytes) -> tuple[Frames, int, Counter[int]]:
+        n = len(data)
+        b = np.frombuffer(data, np.uint8)
+        if n < 16:
+            if n >= 8:
+                raise _Irregular
+            return Frames.empty(), 0, Counter()
+        cand = np.flatnonzero(
+            (b[:-3] == 0x4C) & (b[1:-2] == 0x4F) & (b[2:-1] == 0x42) & (b[3:] == 0x4A)
+        )
+        whole = cand[cand + 16 <= n]
+        if whole.size == 0:
+            if n >= 8:
+                raise _Irregular
+            return Frames.empty(), 0, Counter()
+        size = _u(b, whole + 8, 4).astype(np.int64)
+        nxt = whole + size
+        complete = nxt <= n
+        k = int(np.argmin(complete)) if not complete.all() else whole.size
+        # the chain: the first object within 8 bytes of 0, each next one within 8 of the end
+        # of the one before; a candidate before that end is a signature inside a payload
+        starts = whole[:k]
+        ends = nxt[:k]
+        if k == 0:
+            if whole[0] >= 8:
+                raise _Irregular
+            return Frames.empty(), 0, Counter()
+        prev_end = np.concatenate(([0], ends[:-1]))
+        gap = starts - prev_end
+        if (gap < 0).any() or (gap >= 8).any() or (size[:k] < 32).any():
+            raise _Irregular
+        end = int(ends[-1])
+        # what python-can finds after the last complete object
+        rest = cand[cand >= end]
+        if rest.size == 0 or rest[0] - end >= 8:
+            if end + 8 <= n:
+                raise _Irregular  # python-can: "Could not find next object"
+        elif whole.size > k and whole[k] != rest[0]:
+            raise _Irregular
+        hsize = _u(b, starts + 4, 2).astype(np.int64)
+        version = _u(b, starts + 6, 2)
+        kind = _u(b, starts + 12, 4).astype(np.int64)
+        if ((version != 1) & (version != 2)).any():
+            raise _Irregular  # python-can warns and skips: its own path
+        kinds = Counter(dict(zip(*np.unique(kind, return_counts=True), strict=True)))
+        kinds = Counter({int(a): int(c) for a, c in kinds.items()})
+        msg_at = starts + np.where(version == 1, 32, 40)
+        tflags = _u(b, starts + 16, 4)
+        stamp = _u(b, starts + 24, 8)
+        if (stamp >= np.uint64(1 << 53)).any():
+            raise _Irregular
+        t = stamp.astype(np.float64) / np.where(tflags == 1, 1e5, 1e9)
+        t += self.start_timestamp
+        parts = []
+        order = []
+        need = {1: 16, 86: 16, 73: 32, 100: 84, 101: 40}
+        for typ in (1, 86, 73, 100, 101):
+            sel = np.flatnonzero(kind == typ)
+            if sel.size == 0:
+                continue
+            m = msg_at[sel]
+            if ((m + need[typ]) > ends[sel]).any():
+                raise _Irregular
+            order.append(sel)
+            parts.append(self._typed(b, typ, m, sel, t, ends, hsize, starts))
+        if not parts:
+            return Frames.empty(), end, kinds
+        frames = concat(parts)
+        idx = np.concatenate(order)
+        if len(parts) > 1:
+            frames = frames.take(np.argsort(idx, kind="stable"))
+        return frames, end, kinds
+
+    def _typed(
+        self,
+        b: np.ndarray,
+        typ: int,
+        m: np.ndarray,
+        sel: np.ndarray,
+        t: np.ndarray,
+        ends: np.ndarray,
+        hsize: np.ndarray,
+        starts: np.ndarray,
+    ) -> Frames:
+        count = sel.size
+        if typ in (1, 86):
+            chan = _u(b, m, 2)
+            fl = b[m + 2]
+            dlc = b[m + 3].astype(np.int16)
+            ident = _u(b, m + 4, 4)
+            length = np.minimum(dlc, 8)
+            data = b[(m + 8)[:, None] + np.arange(8)]
+            data = np.where(np.arange(8) < length[:, None], data, 0).astype(np.uint8)
+            flags = (fl & 0x80 != 0) * REMOTE + (fl & 1 == 0) * RX
+        elif typ == 73:
+            chan = _u(b, m, 2)
+            dlc = b[m + 10].astype(np.int16)
+            ident = _u(b, m + 16, 4)
+            length = np.minimum(dlc, 8)
+            data = b[(m + 24)[:, None] + np.arange(8)]
+            data = np.where(np.arange(8) < length[:, None], data, 0).astype(np.uint8)
+            flags = np.full(count, ERROR | RX)
+        elif typ == 100:
+            chan = _u(b, m, 2)
+            fl = b[m + 2]
+            dlc = _FD_LEN[b[m + 3]].astype(np.int16)
+            ident = _u(b, m + 4, 4)
+            fd = b[m + 13]
+            length = np.minimum(b[m + 14], 64).astype(np.int16)
+            data = b[(m + 20)[:, None] + np.arange(64)]
+            data = np.where(np.arange(64) < length[:, None], data, 0).astype(np.uint8)
+            flags = (
+                (fl & 0x80 != 0) * REMOTE + (fl & 1 == 0) * RX + (fd & 1 != 0) * FD
+                + (fd & 2 != 0) * BRS + (fd & 4 != 0) * ESI
+            )  # fmt: skip
+        else:  # CAN_FD_MESSAGE_64
+            chan = b[m].astype(np.uint64)
+            dlc = _FD_LEN[b[m + 1]].astype(np.int16)
+            valid = b[m + 2].astype(np.int64)
+            ident = _u(b, m + 4, 4)
+            fd = _u(b, m + 12, 4)
+            direction = b[m + 34]
+            ext = b[m + 35].astype(np.int64)
+            obj_size = ends[sel] - starts[sel]
+            field = np.minimum(valid, np.where(ext != 0, ext, obj_size) - hsize[sel] - 40)
+            if (valid > 64).any() or (field < 0).any() or ((m + 40 + field) > ends[sel]).any():
+                raise _Irregular
+            length = valid.astype(np.int16)
+            data = b[np.minimum((m + 40)[:, None] + np.arange(64), b.size - 1)]
+            data = np.where(np.arange(64) < field[:, None], data, 0).astype(np.uint8)
+            flags = (
+                (fd & 0x10 != 0) * REMOTE + (direction == 0) * RX + (fd & 0x1000 != 0) * FD
+                + (fd & 0x2000 != 0) * BRS + (fd & 0x4000 != 0) * ESI
+            )  # fmt: skip
+        flags = np.asarray(flags, np.uint8) | ((ident & np.uint64(0x80000000)) != 0).astype(np.uint8)
+        channel, channels = _channels_of(chan, 1)
+        return Frames(
+            t[sel], (ident & np.uint64(0x1FFFFFFF)).astype(np.uint32), flags, dlc,
+            np.asarray(length, np.int16), data, channel, channels,
+        )  # fmt: skip
+
+
+# -- candump ------------------------------------------------------------------------------
+
+
+class _Unparsed(Exception):
+    """A line the bulk parser does not take: python-can reads the file from there."""
+
+
+def candump_error_class(id_text: str) -> bool:
+    """Whether python-can returned this candump id as an extended data frame although it is
+    an error class (8 hex digits with the CAN error flag, not a bus error)."""
+    if len(id_text) != 8 or id_text[0] in "01":
+        return False
+    try:
+        return bool(int(id_text, 16) & _CAN_ERR_FLAG)
+    except ValueError:
+        return False
+
+
+def _candump(lines: Iterable[str]) -> Iterator[Frames]:
+    """candump -L lines as python-can's ``CanutilsLogReader`` reads them, in chunks."""
+    ts: list[float] = []
+    ids: list[int] = []
+    fl: list[int] = []
+    dlcs: list[int] = []
+    payloads: list[bytes] = []
+    chans: list[Any] = []
+    try:
+        yield from _candump_lines(lines, ts, ids, fl, dlcs, payloads, chans)
+    except Exception:
+        if ts:  # the frames before the line: python-can reads on from there
+            yield _text_frames(ts, ids, fl, dlcs, payloads, chans)
+        raise
+    if ts:
+        yield _text_frames(ts, ids, fl, dlcs, payloads, chans)
+
+
+def _candump_lines(
+    lines: Iterable[str],
+    ts: list[float],
+    ids: list[int],
+    fl: list[int],
+    dlcs: list[int],
+    payloads: list[bytes],
+    chans: list[Any],
+) -> Iterator[Frames]:
+    for line in lines:
+        temp = line.strip()
+        if not temp:
+            continue
+        parts = temp.split()
+        if temp[-2:].lower() in (" r", " t"):
+            if len(parts) != 4:
+                raise _Unparsed
+            stamp, chan, frame, rx_text = parts
+            rx = RX if rx_text.lower() == "r" else 0
+        else:
+            if len(parts) != 3:
+                raise _Unparsed
+            stamp, chan, frame = parts
+            rx = RX
+        if "#" in chan or not stamp.startswith("(") or not stamp.endswith(")"):
+            raise _Unparsed
+        t = float(stamp[1:-1])
+        id_text, _, data = frame.partition("#")
+        if not _ or not id_text.isascii():
+            raise _Unparsed
+        can_id = int(id_text, 16)
+        flags = rx
+        if len(id_text) > 3:
+            flags |= EXT
+        if data and data[0] == "#":
+            flags |= FD
+            fd_flags = int(data[1])
+            flags |= (BRS if fd_flags & 1 else 0) | (ESI if fd_flags & 2 else 0)
+            data = data[2:]
+        if data and data[0].lower() == "r":
+            flags |= REMOTE
+            dlc = int(data[1:]) if len(data) > 1 else 0
+            payload = b""
+        else:
+            if len(data) % 2 or not data.isascii():
+                raise _Unparsed
+            payload = bytes.fromhex(data)
+            dlc = len(payload)
+        if can_id & _CAN_ERR_FLAG and can_id & _CAN_ERR_BUSERROR:
+            ts.append(t)
+            ids.append(0)
+            # python-can: Message(is_error_frame=True), extended by default
+            fl.append(ERROR | RX | EXT | (ERR_CLASS if candump_error_class(id_text) else 0))
+            dlcs.append(0)
+            payloads.append(b"")
+            chans.append(None)
+        else:
+            if flags & EXT and candump_error_class(id_text):
+                flags |= ERR_CLASS
+            ts.append(t)
+            ids.append(can_id & 0x1FFFFFFF)
+            fl.append(flags)
+            dlcs.append(dlc)
+            payloads.append(payload)
+            chans.append(int(chan) if chan.isdigit() else chan)
+        if len(ts) >= CHUNK:
+            yield _text_frames(ts, ids, fl, dlcs, payloads, chans)
+            for x in (ts, ids, fl, dlcs, payloads, chans):
+                x.clear()
+
+
+def _text_frames(
+    ts: list[float],
+    ids: list[int],
+    fl: list[int],
+    dlcs: list[int],
+    payloads: list[bytes],
+    chans: list[Any],
+) -> Frames:
+    n = len(ts)
+    lengths = np.fromiter(map(len, payloads), np.int16, n)
+    width = 64 if n and int(lengths.max()) > 8 else 8
+    data = np.zeros((n, width), np.uint8)
+    if n:
+        uniform = int(lengths.min()) == int(lengths.max())
+        if uniform:
+            w = int(lengths[0])
+            if w:
+                data[:, :w] = np.frombuffer(b"".join(payloads), np.uint8).reshape(n, w)
+        else:
+            flat = np.frombuffer(b"".join(payloads), np.uint8)
+            rows = np.repeat(np.arange(n), lengths)
+            starts = np.cumsum(lengths) - lengths
+            cols = np.arange(flat.size) - np.repeat(starts, lengths)
+            data[rows, cols] = flat
+    table: dict[Any, int] = {}
+    codes = np.fromiter(
+        (table.setdefault((type(c), c), len(table)) for c in chans), np.int32, n
+    )
+    return Frames(
+        np.array(ts, np.float64), np.array(ids, np.uint32).reshape(n),
+        np.array(fl, np.uint8).reshape(n), np.array(dlcs, np.int16).reshape(n), lengths,
+        data, codes, [c for _, c in table],
+    )  # fmt: skip
+
+
+# -- the file, by whichever reader --------------------------------------------------------
+
+#: formats with a bulk reader
+BULK_FORMATS = frozenset({"blf", "log"})
+
+
+class BulkSource(LogSource):
+    """One log as chunks of :class:`Frames` in file order, time never going back: the same
+    frames, times and report as iterating the :class:`LogSource` (``t`` is ``Frames.t``)."""
+
+    reader = "python-can"
+
+    def raw_chunks(self) -> Iterator[Frames]:
+        """The reader's frames as read (python-can's, or a bulk reader's equal to them);
+        sets :attr:`reader` and the audit of a BLF."""
+        fmt = self.format
+        self._audit: Any = None
+        self._skips = 0
+        if fmt not in BULK_FORMATS:
+            yield from self._python_can(0, None)
+            return
+        if fmt == "blf" and not _blf.supported():
+            yield from self._python_can(0, "python-can's BLF reader lacks what the bulk one needs")
+            return
+        delivered = 0
+        try:
+            if fmt == "blf":
+                it: Iterator[Frames] = self._blf()
+            else:
+                _, lines, _ = _open(self.path, fmt)
+                self._text = lines
+                it = _candump(lines)  # type: ignore[arg-type]
+            self.reader = "bulk"
+            for chunk in it:
+                delivered += len(chunk)
+                yield chunk
+        except InputError:
+            raise
+        except Exception as exc:  # a line or object it does not take: python-can from here
+            with contextlib.suppress(Exception):
+                self._text.close()  # type: ignore[union-attr]
+            why = "a line the bulk reader does not take" if isinstance(exc, _Unparsed) else (
+                _one_line(exc)
+            )
+            yield from self._python_can(delivered, why)
+
+    def _blf(self) -> Iterator[Frames]:
+        import gzip
+
+        gz = self.path.suffix.lower() == ".gz"
+        raw: Any = gzip.open(self.path, "rb") if gz else open(self.path, "rb")  # noqa: SIM115
+        reader = BulkBLFReader(raw, str(self.path), None if gz else _blf.file_size(str(self.path)))
+        self._audit = reader
+        yield from reader  # type: ignore[misc]
+
+    def _python_can(self, skip: int, why: str | None) -> Iterator[Frames]:
+        if why is not None:
+            self.reader = (
+                f"bulk, then python-can from frame {skip + 1} ({why})" if skip else
+                f"python-can ({why})"
+            )
+        else:
+            self.reader = "python-can"
+        reader, lines, audit = _open(self.path, self.format)
+        self._audit = audit
+        candump = self.format == "log"
+        buf: list[can.Message] = []
+        marks: list[int] = []
+        seen = 0
+        try:
+            with _capture_skips() as skipped:
+                try:
+                    for msg in reader:
+                        seen += 1
+                        if seen <= skip:
+                            continue
+                        buf.append(msg)
+                        if candump:
+                            marks.append(ERR_CLASS if _error_class_line(msg, lines) else 0)
+                        if len(buf) >= CHUNK:
+                            yield Frames.from_messages(buf, marks)
+                            buf, marks = [], []
+                except Exception as exc:
+                    if buf:
+                        yield Frames.from_messages(buf, marks)
+                        buf, marks = [], []
+                    raise _ReadError(exc, lines, seen) from exc
+                finally:
+                    self._skips = skipped.count
+                    self._skip_first = skipped.first
+            if buf:
+                yield Frames.from_messages(buf, marks)
+        finally:
+            with contextlib.suppress(Exception):
+                reader.stop()
+
+    # -- LogSource's policies, on arrays ------------------------------------------------
+    def _first_reset(self, chunk: Frames, prev: float, want: str | None) -> int | None:
+        """The raw index of the first frame (of the channel) stepping back more than the
+        limit from the running maximum, or None."""
+        index = np.arange(len(chunk))
+        t = chunk.t
+        if want is not None:
+            keep = np.array(
+                [channel_name(c, self.format) == want for c in chunk.channels] or [False], bool
+            )[chunk.channel]
+            index, t = index[keep], t[keep]
+        if not t.size:
+            return None
+        run = np.maximum.accumulate(np.concatenate(([prev], t)))[:-1]
+        bad = (run - t) > _BACK_LIMIT
+        return int(index[np.argmax(bad)]) if bad.any() else None
+
+    def chunks(self) -> Iterator[Frames]:
+        """The frames passed on (channel, range), their times made monotonic; the report."""
+        rep = self.report
+        fmt = self.format
+        want = self.channel
+        start = -math.inf if self.start is None else self.start
+        stop = math.inf if self.stop is None else self.stop
+        prev = -math.inf
+        seen = frames = errors = remotes = fds = extended = other = outside = 0
+        longest, longest_at, first_t = 0.0, None, None
+        channels: Counter[Any] = Counter()
+        self._skip_first: str | None = None
+        raw = self.raw_chunks()
+        try:
+            for chunk in raw:
+                cut_raw = self._first_reset(chunk, prev, want)
+                if cut_raw is not None:  # count up to the frame that steps back too far
+                    chunk = chunk.take(slice(0, cut_raw + 1))
+                n = len(chunk)
+                counts = np.bincount(chunk.channel, minlength=len(chunk.channels))
+                for c, k in zip(chunk.channels, counts.tolist(), strict=True):
+                    if k:
+                        channels[c] += k
+                number = seen + 1 + np.arange(n)  # the frame numbers, as read
+                seen += n
+                if want is not None:
+                    keep = np.array(
+                        [channel_name(c, fmt) == want for c in chunk.channels] or [False], bool
+                    )[chunk.channel]
+                    other += int(n - np.count_nonzero(keep))
+                    chunk = chunk.take(keep)
+                    number = number[keep]
+                    n = len(chunk)
+                if n == 0:
+                    continue
+                raw_t = chunk.t
+                t = np.maximum.accumulate(np.concatenate(([prev], raw_t)))
+                before = t[:-1]
+                t = t[1:]
+                back = before - raw_t
+                went_back = back > 0
+                bad = back > _BACK_LIMIT
+                cut = None
+                if bad.any():
+                    cut = int(np.argmax(bad))
+                    cut_at, cut_t = int(number[cut]), float(raw_t[cut])
+                    chunk, number, t, before, went_back = (
+                        chunk.take(slice(0, cut)), number[:cut], t[:cut], before[:cut],
+                        went_back[:cut],
+                    )  # fmt: skip
+                if went_back.any():
+                    rep.backwards += int(np.count_nonzero(went_back))
+                    rep.max_backwards_s = max(rep.max_backwards_s, float(back[: len(t)][went_back].max()))
+                    if rep.first_backwards is None:
+                        rep.first_backwards = int(number[np.argmax(went_back)])
+                inside = (start <= t) & (t < stop)
+                outside += int(len(t) - np.count_nonzero(inside))
+                if len(t):
+                    prev = float(t[-1])
+                passed = chunk.take(inside)
+                passed.t = t[inside]
+                gaps = t - before
+                if passed.flags.size:
+                    if frames:
+                        ok = inside
+                    else:
+                        ok = inside.copy()
+                        ok[np.argmax(inside)] = False  # the first frame passed has no gap
+                    g = np.where(ok, gaps, -np.inf)
+                    i = int(np.argmax(g))
+                    if g[i] > longest:
+                        longest, longest_at = float(g[i]), float(t[i])
+                    if first_t is None:
+                        first_t = float(passed.t[0])
+                    fl = passed.flags
+                    extended += int(np.count_nonzero(fl & EXT))
+                    if fmt == "log":
+                        marked = (fl & (ERR_CLASS | EXT)) == (ERR_CLASS | EXT)
+                        if marked.any():
+                            passed.flags = fl = np.where(
+                                marked, (fl | ERROR) & ~np.uint8(EXT | ERR_CLASS), fl & ~np.uint8(ERR_CLASS)
+                            ).astype(np.uint8)
+                    frames += len(passed)
+                    err = (fl & ERROR) != 0
+                    rem = ~err & ((fl & REMOTE) != 0)
+                    errors += int(np.count_nonzero(err))
+                    remotes += int(np.count_nonzero(rem))
+                    fds += int(np.count_nonzero(~err & ~rem & ((fl & FD) != 0)))
+                    yield passed
+                if cut is not None:
+                    self._backwards(cut_t, prev, cut_at)  # raises: a clock reset
+        except _ReadError as exc:
+            lines, read_before = exc.lines, exc.read_before
+            if isinstance(exc.exc, InputError):
+                raise exc.exc from None
+            if isinstance(exc.exc, (EOFError, zlib.error)):
+                rep.truncated = f"the compressed stream ends early ({_one_line(exc.exc)})"
+            elif lines is not None and not lines.last.endswith("\n"):
+                rep.truncated = f"line {lines.line} is incomplete ({lines.last.strip()!r})"
+            else:
+                where = f"{self.path}:{lines.line}" if lines is not None else (
+                    f"{self.path}: after frame {read_before}"
+                )
+                raise InputError(
+                    f"{where}: cannot read this {FORMAT_NAMES[fmt]} log: {_one_line(exc.exc)} "
+                    f"({read_before} frames read before)"
+                ) from None
+        except (EOFError, zlib.error) as exc:
+            rep.truncated = f"the compressed stream ends early ({_one_line(exc)})"
+        finally:
+            rep.read, rep.frames, rep.other_channel, rep.outside_range = seen, frames, other, outside
+            rep.error_frames, rep.remote_frames, rep.fd_frames = errors, remotes, fds
+            rep.extended = extended
+            rep.first_t, rep.last_t = first_t, (prev if frames else None)
+            rep.longest_gap_s, rep.longest_gap_at = longest, longest_at
+            rep.channels = Counter({channel_name(c, fmt) or "-": k for c, k in channels.items()})
+            rep.skipped_lines = self._skips
+            rep.skipped_example = self._skip_first
+            rep.reader = self.reader
+            audit = self._audit
+            if audit is not None:
+                rep.skipped_objects = audit.skipped(bus_events=True)
+                rep.other_objects = audit.skipped(bus_events=False)
+                rep.notes.extend(audit.notes)
+                if audit.truncated and rep.truncated is None:
+                    rep.truncated = audit.truncated
+            raw.close()
+        if rep.frames == 0:
+            raise InputError(self._why_empty())
+
+
+class _ReadError(Exception):
+    """python-can's reader failed: the source turns it into the per-frame path's message."""
+
+    def __init__(self, exc: BaseException, lines: _Lines | None, read_before: int) -> None:
+        super().__init__(str(exc))
+        self.exc, self.lines, self.read_before = exc, lines, read_before
+
+
+def _error_class_line(msg: can.Message, lines: _Lines | None) -> bool:
+    if lines is None or not msg.is_extended_id:
+        return False
+    text = lines.last
+    hash_at = text.find("#")
+    begin = text.rfind(" ", 0, hash_at) + 1
+    return candump_error_class(text[begin:hash_at])
+
+
+_BACK_LIMIT = 1.0
