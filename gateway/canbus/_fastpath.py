@@ -87,6 +87,56 @@ def decode_probes(length: int, seed: int = 20240521) -> list[bytes]:
     return [x.to_bytes(length, "big") for x in ints]
 
 
+@dataclass(frozen=True)
+class SignalBits:
+    """Where one signal sits and how it scales: ``raw = (word >> shift) & mask`` of the
+    payload read as one integer in ``order`` (``le``/``be``), sign-extended with ``half``
+    (0: unsigned), then ``raw * scale + offset`` unless ``identity`` (the raw int)."""
+
+    order: str
+    shift: int
+    length: int
+    half: int
+    scale: Any
+    offset: Any
+    identity: bool
+
+    @property
+    def mask(self) -> int:
+        return (1 << self.length) - 1
+
+
+def signal_layout(message: Message, names: Sequence[str]) -> tuple[SignalBits, ...] | None:
+    """The bits of the signals ``names`` of ``message``, compiled once for both fast paths
+    (the per-frame :func:`signal_unpacker` and the per-array :func:`array_unpacker`): None
+    when the layout is not covered (multiplexed, a container, a float, out of the payload)."""
+    if message.is_multiplexed() or message.is_container or not names:
+        return None
+    width = 8 * message.length
+    out = []
+    for name in names:
+        sig = message.get_signal_by_name(name)
+        if sig.is_float or sig.conversion.is_float or sig.multiplexer_ids or sig.length < 1:
+            return None
+        if sig.byte_order == "little_endian":
+            word, shift = "le", sig.start
+        else:  # the start bit is the MSB in DBC sawtooth numbering
+            msb = 8 * (sig.start // 8) + (7 - sig.start % 8)
+            word, shift = "be", width - msb - sig.length
+        if shift < 0 or shift + sig.length > width:
+            return None
+        # the arithmetic cantools does: that of the conversion its factory makes of the
+        # scale and offset (a signal with choices scales through one such, too)
+        conv = sig.conversion
+        conv = BaseConversion.factory(scale=conv.scale, offset=conv.offset, is_float=False)
+        scale, offset = conv.scale, conv.offset
+        half = 1 << (sig.length - 1) if sig.is_signed else 0
+        out.append(
+            SignalBits(word, shift, sig.length, half, scale, offset, scale == 1 and offset == 0)
+        )
+    return tuple(out)
+
+
 def signal_unpacker(message: Message, names: Sequence[str]) -> Unpack | None:
     """A payload -> values function for the signals ``names`` of ``message``, equal to
     ``Message.decode(..., decode_choices=False, scaling=True)`` on payloads of exactly the
@@ -96,47 +146,30 @@ def signal_unpacker(message: Message, names: Sequence[str]) -> Unpack | None:
     asked for are integers (signed or not, any scale and offset), Intel or Motorola.
     Then each is ``((payload >> shift) & mask)`` of the payload read as one integer (in
     the byte order of the signal), sign-extended, then ``raw * scale + offset`` as
-    cantools computes it. The function is generated once (straight-line code, no loop
-    over signals) and proven on :func:`decode_probes` against ``Message.decode``: the
-    same values of the same types, or the same refusal, for every probe.
+    cantools computes it (:func:`signal_layout`). The function is generated once
+    (straight-line code, no loop over signals) and proven on :func:`decode_probes`
+    against ``Message.decode``: the same values of the same types, or the same refusal,
+    for every probe.
     """
     try:
-        if message.is_multiplexed() or message.is_container or not names:
+        layout = signal_layout(message, names)
+        if layout is None:
             return None
-        length = message.length
-        width = 8 * length
         lines = []
         env: dict[str, Any] = {"_from": int.from_bytes}
         outs = []
-        orders = set()
-        for k, name in enumerate(names):
-            sig = message.get_signal_by_name(name)
-            if sig.is_float or sig.conversion.is_float or sig.multiplexer_ids or sig.length < 1:
-                return None
-            if sig.byte_order == "little_endian":
-                word, shift = "le", sig.start
-            else:  # the start bit is the MSB in DBC sawtooth numbering
-                msb = 8 * (sig.start // 8) + (7 - sig.start % 8)
-                word, shift = "be", width - msb - sig.length
-            if shift < 0 or shift + sig.length > width:
-                return None
-            orders.add(word)
-            mask = (1 << sig.length) - 1
+        for k, bits in enumerate(layout):
+            word, shift, mask = bits.order, bits.shift, bits.mask
             expr = f"({word} >> {shift}) & {mask}" if shift else f"{word} & {mask}"
-            if sig.is_signed:
-                half = 1 << (sig.length - 1)
-                expr = f"(({expr}) ^ {half}) - {half}"
-            # the arithmetic cantools does: that of the conversion its factory makes of the
-            # scale and offset (a signal with choices scales through one such, too)
-            conv = sig.conversion
-            conv = BaseConversion.factory(scale=conv.scale, offset=conv.offset, is_float=False)
-            scale, offset = conv.scale, conv.offset
+            if bits.half:
+                expr = f"(({expr}) ^ {bits.half}) - {bits.half}"
             lines.append(f"    r{k} = {expr}")
-            if scale == 1 and offset == 0:  # the identity: the raw int
+            if bits.identity:  # the identity: the raw int
                 outs.append(f"r{k}")
             else:
-                env[f"k{k}"], env[f"o{k}"] = scale, offset
+                env[f"k{k}"], env[f"o{k}"] = bits.scale, bits.offset
                 outs.append(f"r{k} * k{k} + o{k}")
+        orders = {b.order for b in layout}
         head = [
             f'    {w} = _from(data, "{"little" if w == "le" else "big"}")' for w in sorted(orders)
         ]
@@ -148,7 +181,7 @@ def signal_unpacker(message: Message, names: Sequence[str]) -> Unpack | None:
         code = marshal.dumps(env["unpack"].__code__)
         fast: Unpack = _rebuilt_by(env["unpack"], _unpacker_from, code, consts)
         slow = _cantools_values(message, names)
-        for probe in decode_probes(length):
+        for probe in decode_probes(message.length):
             try:
                 want = slow(probe)
             except Exception:
@@ -160,6 +193,65 @@ def signal_unpacker(message: Message, names: Sequence[str]) -> Unpack | None:
                 return None
         return fast
     except Exception:  # cantools internals changed: stay on the public API
+        return None
+
+
+#: a function (N, width) uint8 payloads -> one float64 array of N values per signal
+ArrayUnpack = Callable[[np.ndarray], list[np.ndarray]]
+
+
+def array_unpacker(message: Message, names: Sequence[str]) -> ArrayUnpack | None:
+    """The fast path for many frames at once: the signals ``names`` of (N, width) payloads
+    (width >= the message's length) as float64 arrays, from the same :func:`signal_layout`
+    as :func:`signal_unpacker` and proven equal to it (as floats: the sample table's type)
+    on :func:`decode_probes`; None when not covered: a signal wider than 62 bits, or one
+    whose bytes span more than 8 (numpy words are 64 bits), or any difference."""
+    try:
+        fast = signal_unpacker(message, names)
+        layout = signal_layout(message, names)
+        if fast is None or layout is None:
+            return None
+        length = message.length
+        plans = []
+        for bits in layout:
+            if bits.length > 62:
+                return None
+            first, last = bits.shift // 8, (bits.shift + bits.length - 1) // 8
+            if last - first > 7:
+                return None
+            # word byte i is payload byte i (little-endian) or length - 1 - i (big-endian)
+            cols = [i if bits.order == "le" else length - 1 - i for i in range(first, last + 1)]
+            plans.append((bits, cols, bits.shift - 8 * first))
+
+        def unpack(data: np.ndarray) -> list[np.ndarray]:
+            out = []
+            for bits, cols, sh in plans:
+                w = data[:, cols[0]].astype(np.int64)
+                for k, c in enumerate(cols[1:], 1):
+                    w |= data[:, c].astype(np.int64) << (8 * k)
+                raw = (w >> sh) & bits.mask if sh else w & bits.mask
+                if bits.half:
+                    raw = (raw ^ bits.half) - bits.half
+                if bits.identity:
+                    out.append(raw.astype(np.float64))
+                    continue
+                v = raw.astype(np.float64) * bits.scale if isinstance(bits.scale, float) else (
+                    raw * bits.scale
+                )
+                v = v + bits.offset
+                out.append(np.asarray(v, dtype=np.float64))
+            return out
+
+        probes = decode_probes(length)
+        arr = np.frombuffer(b"".join(probes), np.uint8).reshape(len(probes), length)
+        got = unpack(np.pad(arr, ((0, 0), (0, 8))))
+        for i, probe in enumerate(probes):
+            want = fast(probe)
+            for k, x in enumerate(want):
+                if float(x) != got[k][i]:
+                    return None
+        return unpack
+    except Exception:  # cantools internals changed, or numpy refuses: the per-frame decode
         return None
 
 

@@ -64,6 +64,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--plot", action="store_true", help="draw the paper's figures, one PNG per variable"
     )
     parser.add_argument("--record", metavar="DB", help="append the fault events to this record")
+    parser.add_argument(
+        "--per-frame",
+        action="store_true",
+        help="replay frame by frame, not on the columnar path (docs/replay.md)",
+    )
     add_progress(parser)
     # -- the fleet (docs/fleet.md): each log on its own, here or on Dask -------------------
     parser.add_argument(
@@ -142,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
             record=record,
             progress=args.progress,
             options=options,
+            columnar=False if args.per_frame else None,
         )
         if record is not None:
             record.log(

@@ -110,6 +110,7 @@ class ReplaySummary:
     own_frames_kept: bool = False
     resets: list[dict[str, Any]] = field(default_factory=list)  # the --reset-at cues, decided
     events: int = 0
+    path: str = "per-frame"  # columnar, or per-frame and why (gateway/tools/replay_columnar.py)
     quality_below_4_s: dict[str, float] = field(default_factory=dict)
     outputs: dict[str, str] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
@@ -164,6 +165,10 @@ class ReplaySummary:
                 "  time at quality below 4: "
                 + ", ".join(f"{k} {v:.2f} s" for k, v in below.items())
             )
+        readers = ", ".join(
+            f"{Path(r['path']).name}: {r.get('reader', 'python-can')}" for r in self.logs
+        )
+        out.append(f"  replay path: {self.path}; read by {readers}")
         if self.outputs:
             out.append("  written: " + ", ".join(self.outputs.values()))
         out += [f"warning: {w}" for w in self.warnings]
@@ -215,13 +220,17 @@ def replay(
     record: Any = None,
     progress: bool | None = None,
     options: ReplayOptions | None = None,
+    columnar: bool | None = None,
 ) -> ReplaySummary:
     """Replay ``logs`` through ``gateway`` (a :class:`gateway.daemon.builder.Gateway`) into OUTDIR.
 
     ``fmt``: the output log's format (default: the first log's, candump for formats
     quadvote does not write). ``record``: an open :class:`gateway.files.record.Record` to append
     the fault events to, stamped with the log's time and file name. ``options``: gaps,
-    Resets on cue, the gateway's own frames (:class:`ReplayOptions`).
+    Resets on cue, the gateway's own frames (:class:`ReplayOptions`). ``columnar``: None
+    takes the columnar path (gateway/tools/replay_columnar.py) when it can replay this
+    config and these logs, False never, True insists (an error if it cannot); the
+    summary says which path was taken, and why not the columnar one.
     """
     from gateway.core.reset import Cue, ResetSchedule
     from gateway.core.stepper import Gap, Stepper, max_gap_default
@@ -326,7 +335,22 @@ def replay(
         last = 0.0
         write = writer.write
         carry = opts.carry_state
-        for msg, t in logs:
+        # -- the columnar path (gateway/tools/replay_columnar.py), when it takes this replay
+        columnar_run = _columnar(gateway, logs, columnar, summary)
+        if columnar_run is not None:
+
+            def begin(t0: float) -> Any:
+                nonlocal stepper
+                stepper = Stepper(pipeline, settings, t0 - period / 2, resets=schedule)
+                return stepper
+
+            n = columnar_run(
+                gateway, logs, begin, on_step, on_gap, writer,
+                counts=(per_id, own_seen, lanes_of, out_channel),
+                known=known, own=own, keep_own=keep_own, max_gap=max_gap, carry=carry,
+                progress=bar.to,
+            )  # fmt: skip
+        for msg, t in logs if columnar_run is None else ():
             key = msg.arbitration_id | 0x80000000 if msg.is_extended_id else msg.arbitration_id
             per_id[key] += 1
             n += 1
@@ -405,6 +429,24 @@ def replay(
             json.dump(summary.as_dict(), f, indent=1, default=_json_default)
             f.write("\n")
     return summary
+
+
+def _columnar(gateway: Any, logs: LogSet, wanted: bool | None, summary: ReplaySummary) -> Any:
+    """The columnar runner when it takes this replay (None: the per-frame loop); the
+    summary says which path and why."""
+    from gateway.tools import replay_columnar
+
+    if wanted is False:
+        summary.path = "per-frame (asked for)"
+        return None
+    why = replay_columnar.why_not_columnar(gateway, logs)
+    if why is not None:
+        if wanted:
+            raise InputError(f"the columnar path cannot replay this: {why}")
+        summary.path = f"per-frame ({why})"
+        return None
+    summary.path = "columnar"
+    return replay_columnar.run_columnar
 
 
 def _key_name(key: int) -> str:
