@@ -208,20 +208,19 @@ class _BulkWriter:
         dlc = chunk.dlc[lo:hi]
         simple = ((fl & (ERROR | FD)) == 0) & (dlc <= 8)
         if not simple.all():  # FD and error frames: python-can's own path, in order
-            i = lo
-            edges = np.flatnonzero(np.diff(np.concatenate(([1], simple.view(np.int8), [1]))) != 0)
-            runs = (
-                np.split(np.arange(lo, hi), edges[1:-1]) if edges.size > 2 else [np.arange(lo, hi)]
-            )
-            for run in runs:
-                if not run.size:
-                    continue
-                if simple[run[0] - lo]:
-                    self._blf(chunk, int(run[0]), int(run[-1]) + 1)
+            bounds = [0, *(np.flatnonzero(simple[1:] != simple[:-1]) + 1).tolist(), hi - lo]
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+                if simple[a]:
+                    self._blf_run(chunk, lo + a, lo + b)
                 else:
-                    self._per_frame(chunk, int(run[0]), int(run[-1]) + 1)
-            del i
+                    self._per_frame(chunk, lo + a, lo + b)
             return
+        self._blf_run(chunk, lo, hi)
+
+    def _blf_run(self, chunk: Frames, lo: int, hi: int) -> None:
+        bw = self.w._writer
+        fl = chunk.flags[lo:hi]
+        dlc = chunk.dlc[lo:hi]
         t = chunk.t[lo:hi]
         if bw.start_timestamp is None:
             bw.start_timestamp = int(float(t[0]) * 1000) / 1000
