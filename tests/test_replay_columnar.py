@@ -188,3 +188,19 @@ def test_random_logs_replay_the_same_on_both_paths(
     log = random_log(d / f"r{suffix}", seed, drop, jitter, bad, seconds)
     s = both(log, d, fmt=fmt)
     assert s.path == "columnar"
+
+
+def test_the_sweep_capture_takes_the_columnar_path_with_the_same_inputs(tmp_path):
+    import numpy as np
+
+    from gateway.tools.sweep.capture import capture
+
+    log = random_log(tmp_path / "c.blf", 3, 0.2, 0.009, 0.02, 4.0)
+    gw = load(BENCH_YAML)
+    a = capture(gw, log, "PITCH_RATE", columnar=False)
+    b = capture(gw, log, "PITCH_RATE")
+    for k in ("slot", "values", "valid", "reset"):
+        np.testing.assert_array_equal(getattr(b, k), getattr(a, k))
+    assert (a.origin, a.first_t, a.pipeline, a.warnings) == (b.origin, b.first_t, b.pipeline,
+                                                             b.warnings)  # fmt: skip
+    assert b.log["reader"] == "bulk" and a.log["reader"] == "python-can"

@@ -29,13 +29,15 @@ from gateway.core.stepper import Gap
 from gateway.files.logs.bulk import ERROR, EXT, FD, REMOTE, RX, BulkSource, Frames
 
 
-def why_not_columnar(gateway: Any, logs: Any) -> str | None:
-    """Why this replay takes the per-frame path (None: the columnar one can take it)."""
+def why_not_columnar(gateway: Any, logs: Any, pipeline: Any = None) -> str | None:
+    """Why this replay takes the per-frame path (None: the columnar one can take it);
+    ``pipeline``: the one fed (default the gateway's)."""
+    pipeline = gateway.pipeline if pipeline is None else pipeline
     if len(logs.sources) != 1:
         return "several logs are merged frame by frame"
-    if gateway.pipeline.redundancy is not None:
+    if pipeline.redundancy is not None:
         return "redundant buses: each frame is admitted or deduplicated on its own"
-    return unsupported(gateway.pipeline, gateway.settings.mode)
+    return unsupported(pipeline, gateway.settings.mode)
 
 
 def bulk_source(logs: Any) -> BulkSource:

@@ -72,11 +72,14 @@ def capture(
     progress: Callable[[int, int], None] | None = None,
     max_gap: float | None = None,
     carry_state: bool = False,
+    columnar: bool = True,
 ) -> Inputs:
     """Step ``log`` through ``gateway`` (a :class:`gateway.daemon.builder.Gateway`: its config,
     DBC and stepping settings; a fresh pipeline is built for the log) and keep the
     inputs of ``variable``. ``progress(bytes_read, size)`` is called every 4 096 frames.
-    ``max_gap`` (default :func:`max_gap_default`), ``carry_state``: gaps, as the replay."""
+    ``max_gap`` (default :func:`max_gap_default`), ``carry_state``: gaps, as the replay.
+    ``columnar``: on the replay's columnar path (gateway/tools/replay_columnar.py) when
+    it can take the config, as the replay does; False: frame by frame."""
     config, settings = gateway.config, gateway.settings
     names = [v.name for v in config.variables]
     v = names.index(variable)
@@ -94,22 +97,46 @@ def capture(
         cap.add(stepper.slot, values[v], valid[v], bool(reset[v]))
         return StepResult(None, [], [], reset)
 
-    frames = iter(logs)
-    try:
-        first = next(frames)
-    except StopIteration:  # pragma: no cover - read_logs refuses an empty log
-        raise InputError(f"{log}: the log holds no frames") from None
-    first_t = first[1]
-    stepper = Stepper(pipeline, settings, first_t - period / 2, stage=stage)
     gaps: list[dict[str, Any]] = []
 
     def on_gap(gap: Gap) -> None:
         gaps.append({"start": gap.start, "length_s": gap.length_s, "row": cap.n})
 
     limit = max_gap_default(config) if max_gap is None else max_gap
-    counted = _counted(itertools.chain([first], frames), progress, logs)
-    for _ in stepper.run(counted, max_gap=limit, carry=carry_state, on_gap=on_gap):
-        pass
+    from gateway.tools import replay_columnar
+
+    if columnar and replay_columnar.why_not_columnar(gateway, logs, pipeline) is None:
+        src = replay_columnar.bulk_source(logs)
+        origin: list[float] = []
+
+        def begin(t0: float) -> Stepper:
+            nonlocal stepper
+            origin.append(t0 - period / 2)
+            stepper = Stepper(pipeline, settings, t0 - period / 2, stage=stage)
+            return stepper
+
+        def told(_n: int) -> None:
+            if progress is not None:
+                progress(src.bytes_read(), src.size)
+
+        feed = replay_columnar.ColumnarFeed(pipeline)
+        replay_columnar.drive(feed, src, begin, _nothing, progress=told, max_gap=limit,
+                              carry=carry_state, on_gap=on_gap)  # fmt: skip
+        if progress is not None:
+            progress(src.size, src.size)
+        first_t = origin[0] + period / 2
+        assert stepper is not None
+    else:
+        frames = iter(logs)
+        try:
+            first = next(frames)
+        except StopIteration:  # pragma: no cover - read_logs refuses an empty log
+            raise InputError(f"{log}: the log holds no frames") from None
+        first_t = first[1]
+        stepper = Stepper(pipeline, settings, first_t - period / 2, stage=stage)
+        counted = _counted(itertools.chain([first], frames), progress, logs)
+        for _ in stepper.run(counted, max_gap=limit, carry=carry_state, on_gap=on_gap):
+            pass
     for _ in stepper.advance_to(stepper.deadline):  # the last frame's slot
         pass
     warnings = logs.warnings()
@@ -136,6 +163,10 @@ def capture(
         power_on=np.array([] if carry_state else [g["row"] for g in gaps], dtype=np.int64),
         gaps=gaps,
     )
+
+
+def _nothing(_step: Any) -> None:
+    """The steps' results: the stage has kept what the capture needs."""
 
 
 #: frames between two progress reports
