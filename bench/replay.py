@@ -221,7 +221,8 @@ class Result:
         return self.replay_fps / self.floor_fps
 
 
-def measure(log: Path, config: Path, work: Path) -> Result:
+def measure(log: Path, config: Path, work: Path, extra: tuple[str, ...] = ()) -> Result:
+    """One floor and one replay of ``log`` (``extra``: replay options, e.g. --per-frame)."""
     _, out = child([sys.executable, "-c", FLOOR, str(log)])
     frames, read_s, floor_cpu_s = out.split()
     n = int(frames)
@@ -229,7 +230,7 @@ def measure(log: Path, config: Path, work: Path) -> Result:
     shutil.rmtree(outdir, ignore_errors=True)
     _, out = child(
         [sys.executable, "-c", REPLAY, "replay", str(log), "-c", str(config), "-o", str(outdir),
-         "--no-progress"]
+         "--no-progress", *extra]
     )  # fmt: skip
     replay_s, rss, cpu_s = out.splitlines()[-1].split()
     shutil.rmtree(outdir, ignore_errors=True)
@@ -255,10 +256,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--breakdown", action="store_true", help="also time the stages with 16 variables"
     )
+    parser.add_argument(
+        "--paths",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead: N alternated runs of the columnar and the per-frame replay with 16 "
+        "variables on the short log of each format (medians, CPU time; issue 19's targets)",
+    )
     args = parser.parse_args(argv)
     long_s, short_s = (120.0, 20.0) if args.quick else (args.long, args.short)
     args.cache.mkdir(parents=True, exist_ok=True)
     print(f"load average {os.getloadavg()[0]:.2f}; logs in {args.cache}", flush=True)
+    if args.paths:
+        return compare_paths(args, short_s)
     results = []
     for n_vars in (int(x) for x in args.vars.split(",")):
         config = config_for(n_vars, args.cache)
@@ -318,6 +329,33 @@ def main(argv: list[str] | None = None) -> int:
             f"{r.ratio:6.2f} {r.cpu_ratio:9.2f} {r.rss_kib / 1024:8.0f}M "
             f"{short.rss_kib / 1024:8.0f}M {r.rss_kib / short.rss_kib:9.3f}"
         )
+    return 0
+
+
+def compare_paths(args: Any, seconds: float) -> int:
+    """Columnar against per-frame replay and the floor, alternated, medians of CPU time."""
+    import statistics
+
+    config = config_for(16, args.cache)
+    rows = []
+    for fmt in args.formats.split(","):
+        log = generate(config, seconds, fmt, args.cache, 60.0 if seconds > 60 else seconds)
+        got: dict[str, list[Result]] = {"columnar": [], "per-frame": []}
+        for _ in range(args.paths):
+            got["columnar"].append(measure(log, config, args.cache))
+            got["per-frame"].append(measure(log, config, args.cache, ("--per-frame",)))
+        for path, rs in got.items():
+            floor = statistics.median(r.floor_cpu_s for r in rs)
+            cpu = statistics.median(r.cpu_s for r in rs)
+            rss = statistics.median(r.rss_kib for r in rs)
+            rows.append((fmt, path, rs[0].frames, floor, cpu, rss))
+            print(
+                f"  {fmt} {path:9}: {rs[0].frames} frames, CPU us a frame: floor "
+                f"{floor * 1e6 / rs[0].frames:.2f}, replay {cpu * 1e6 / rs[0].frames:.2f} "
+                f"(CPU ratio {floor / cpu:.2f}), peak RSS {rss / 1024:.0f} MiB",
+                flush=True,
+            )
+    print(f"load average now {os.getloadavg()[0]:.2f}")
     return 0
 
 

@@ -80,30 +80,25 @@ def mixed_frames(n=3000, seed=7):
     rng = random.Random(seed)
     out = []
     t = 1_700_000_000.0
-    for k in range(n):
+    for _k in range(n):
         t += rng.random() * 0.002
         kind = rng.random()
         ext = rng.random() < 0.3
         ident = rng.getrandbits(29 if ext else 11)
         ch = rng.randrange(3)
+        common = {"timestamp": t, "arbitration_id": ident, "is_extended_id": ext, "channel": ch}
         if kind < 0.05:
-            out.append(can.Message(timestamp=t, is_error_frame=True, arbitration_id=0x4,
-                                   dlc=8, data=bytes(8), channel=ch))
+            common.update(is_error_frame=True, arbitration_id=0x4, dlc=8, data=bytes(8))
         elif kind < 0.15:
-            out.append(can.Message(timestamp=t, arbitration_id=ident, is_extended_id=ext,
-                                   is_remote_frame=True, dlc=rng.randrange(9), channel=ch))
+            common.update(is_remote_frame=True, dlc=rng.randrange(9))
         elif kind < 0.35:
             size = rng.choice([0, 1, 8, 12, 16, 20, 24, 32, 48, 64])
-            out.append(can.Message(timestamp=t, arbitration_id=ident, is_extended_id=ext,
-                                   is_fd=True, bitrate_switch=rng.random() < 0.5,
-                                   error_state_indicator=rng.random() < 0.3,
-                                   data=rng.randbytes(size), channel=ch,
-                                   is_rx=rng.random() < 0.8))
+            common.update(is_fd=True, bitrate_switch=rng.random() < 0.5,
+                          error_state_indicator=rng.random() < 0.3, data=rng.randbytes(size),
+                          is_rx=rng.random() < 0.8)  # fmt: skip
         else:
-            size = rng.randrange(9)
-            out.append(can.Message(timestamp=t, arbitration_id=ident, is_extended_id=ext,
-                                   data=rng.randbytes(size), channel=ch,
-                                   is_rx=rng.random() < 0.8))
+            common.update(data=rng.randbytes(rng.randrange(9)), is_rx=rng.random() < 0.8)
+        out.append(can.Message(**common))
     return out  # fmt: skip
 
 
@@ -138,8 +133,10 @@ def compare_sources(path, **kw):
     got = []
     try:
         for chunk in b.chunks():
-            got.extend((fields(chunk.message(i, float(chunk.t[i]))), float(chunk.t[i]))
-                       for i in range(len(chunk)))
+            got.extend(
+                (fields(chunk.message(i, float(chunk.t[i]))), float(chunk.t[i]))
+                for i in range(len(chunk))
+            )
         err_b = None
     except InputError as exc:
         err_b = str(exc)

@@ -142,25 +142,59 @@ def random_log(path, seed, drop, jitter, bad, seconds):
             t = base + rng.random() * jitter
             if rng.random() < bad:
                 data = data[:-1] if rng.random() < 0.5 else data + b"\0"
-            msgs.append(can.Message(timestamp=t, arbitration_id=m.frame_id,
-                                    is_extended_id=m.is_extended_frame, data=data, channel=0))
+            msgs.append(
+                can.Message(
+                    timestamp=t,
+                    arbitration_id=m.frame_id,
+                    is_extended_id=m.is_extended_frame,
+                    data=data,
+                    channel=0,
+                )
+            )
         if rng.random() < bad:
-            msgs.append(can.Message(timestamp=base + 0.001, arbitration_id=rng.getrandbits(11),
-                                    data=rng.randbytes(8), channel=0))
-            msgs.append(can.Message(timestamp=base + 0.002, arbitration_id=names[0][0].frame_id,
-                                    is_remote_frame=True, dlc=8, channel=0))
+            msgs.append(
+                can.Message(
+                    timestamp=base + 0.001,
+                    arbitration_id=rng.getrandbits(11),
+                    data=rng.randbytes(8),
+                    channel=0,
+                )
+            )
+            msgs.append(
+                can.Message(
+                    timestamp=base + 0.002,
+                    arbitration_id=names[0][0].frame_id,
+                    is_remote_frame=True,
+                    dlc=8,
+                    channel=0,
+                )
+            )
         if rng.random() < bad / 3:
             err = rng.choice([0x40, 0x100, 0x140, 0x4])
-            msgs.append(can.Message(timestamp=base + 0.003, is_error_frame=True,
-                                    arbitration_id=err, dlc=8, data=bytes(8), channel=0))
+            msgs.append(
+                can.Message(
+                    timestamp=base + 0.003,
+                    is_error_frame=True,
+                    arbitration_id=err,
+                    dlc=8,
+                    data=bytes(8),
+                    channel=0,
+                )
+            )
         if k % 10 == 0:
             if rng.random() < 0.15:
                 level = 1 - level
             d = {s.name: 0 for s in reset.signals}
             for r in gw.config.variables[k % 3].reset:
                 d[r.signal] = level
-            msgs.append(can.Message(timestamp=base + 0.004, arbitration_id=reset.frame_id,
-                                    data=reset.encode(d, strict=False), channel=0))
+            msgs.append(
+                can.Message(
+                    timestamp=base + 0.004,
+                    arbitration_id=reset.frame_id,
+                    data=reset.encode(d, strict=False),
+                    channel=0,
+                )
+            )
     msgs.sort(key=lambda m: m.timestamp)
     if jitter > 0.012:  # some steps back (taken at the previous frame's time)
         for m in msgs[5::97]:

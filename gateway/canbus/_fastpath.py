@@ -235,8 +235,10 @@ def array_unpacker(message: Message, names: Sequence[str]) -> ArrayUnpack | None
                 if bits.identity:
                     out.append(raw.astype(np.float64))
                     continue
-                v = raw.astype(np.float64) * bits.scale if isinstance(bits.scale, float) else (
-                    raw * bits.scale
+                v = (
+                    raw.astype(np.float64) * bits.scale
+                    if isinstance(bits.scale, float)
+                    else (raw * bits.scale)
                 )
                 v = v + bits.offset
                 out.append(np.asarray(v, dtype=np.float64))

@@ -79,8 +79,10 @@ class ColumnarFeed:
         for key, route in pipeline._routes.items():
             unpack = _fastpath.array_unpacker(route.message, route.fields) if route.fast else None
             self.routes.append(_Route(key, route, unpack))
-            self.paths[route.message.name] = "arrays" if unpack is not None else (
-                "per frame, fast" if route.fast else "per frame, cantools"
+            self.paths[route.message.name] = (
+                "arrays"
+                if unpack is not None
+                else ("per frame, fast" if route.fast else "per frame, cantools")
             )
         self._keys = np.array(sorted(r.key for r in self.routes), np.int64)
         self._by_key = {r.key: r for r in self.routes}
@@ -133,7 +135,9 @@ class ColumnarFeed:
                 q_val.append(np.isin(fields[k][m], np.array(sorted(ok), np.float64)))
             for signal, k, variables in route.resets:
                 m = present[k] & good
-                resets.append((k, f"{route.message.name}.{signal}", sel[m], fields[k][m], variables))
+                resets.append(
+                    (k, f"{route.message.name}.{signal}", sel[m], fields[k][m], variables)
+                )
         # error frames: bus-off and restart events, in frame order
         ev = np.zeros(n, np.int8)  # 1: bus-off set, 2: cleared (restart or an accepted frame)
         busoff = np.zeros(n, bool)
@@ -169,7 +173,9 @@ class ColumnarFeed:
         self._call_i = 0
         self._first_level: dict[str, bool] = {}
 
-    def _decode(self, r: _Route, data: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
+    def _decode(
+        self, r: _Route, data: np.ndarray
+    ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
         """(values per field, whether each frame carries it, whether each frame decoded)."""
         n = data.shape[0]
         nf = len(r.route.fields)
@@ -214,6 +220,21 @@ class ColumnarFeed:
         return sort_key, ix, val, lane_first
 
     # -- up to a step --------------------------------------------------------------------
+    def _newest(self, samples: tuple[np.ndarray, ...], lo: int, hi: int) -> Any:
+        """(lanes, frame, value) of each lane's newest sample in frames [lo, hi), for the
+        lanes that have one; None for none."""
+        sort_key, ix, val, first = samples
+        if not sort_key.size:
+            return None
+        lanes = np.arange(self.n_lanes)
+        at = np.searchsorted(sort_key, lanes * (self.t.shape[0] + 1) + hi) - 1
+        new = (at >= first) & (at >= 0)
+        new[new] &= ix[at[new]] >= lo
+        if not new.any():
+            return None
+        src = at[new]
+        return lanes[new], ix[src], val[src]
+
     def apply(self, hi: int) -> None:
         """Feed the chunk's frames from the last call's end to ``hi`` (exclusive)."""
         lo = self._lo
@@ -221,40 +242,22 @@ class ColumnarFeed:
             return
         self._lo = hi
         p = self.p
-        n = self.t.shape[0] + 1
-        lanes = np.arange(self.n_lanes)
         t = self.t
         # values: the newest sample of each lane before hi, those after lo are fresh
-        sort_key, ix, val, first = self._samples
-        if sort_key.size:
-            at = np.searchsorted(sort_key, lanes * n + hi) - 1
-            new = (at >= first) & (at >= 0)
-            if new.any():
-                at_new = at[new]
-                frame = ix[at_new]
-                fresh_now = frame >= lo
-                j = lanes[new][fresh_now]
-                if j.size:
-                    src = at_new[fresh_now]
-                    vals = p.values.reshape(-1)
-                    vals[j] = val[src]
-                    p.t_last.reshape(-1)[j] = t[ix[src]]
-                    fresh = p.fresh.reshape(-1)
-                    was = fresh[j]
-                    fresh[j] = True
-                    p._n_fresh += int(j.size - np.count_nonzero(was))
-        sort_key, ix, val, first = self._valids
-        if sort_key.size:
-            at = np.searchsorted(sort_key, lanes * n + hi) - 1
-            new = (at >= first) & (at >= 0)
-            if new.any():
-                at_new = at[new]
-                fresh_now = ix[at_new] >= lo
-                j = lanes[new][fresh_now]
-                if j.size:
-                    src = at_new[fresh_now]
-                    p.validity.reshape(-1)[j] = val[src]
-                    p.t_valid.reshape(-1)[j] = t[ix[src]]
+        got = self._newest(self._samples, lo, hi)
+        if got is not None:
+            j, frame, val = got
+            p.values.reshape(-1)[j] = val
+            p.t_last.reshape(-1)[j] = t[frame]
+            fresh = p.fresh.reshape(-1)
+            was = fresh[j]
+            fresh[j] = True
+            p._n_fresh += int(j.size - np.count_nonzero(was))
+        got = self._newest(self._valids, lo, hi)
+        if got is not None:
+            j, frame, val = got
+            p.validity.reshape(-1)[j] = val
+            p.t_valid.reshape(-1)[j] = t[frame]
         # counters
         c = self._counts
         st = p.stats

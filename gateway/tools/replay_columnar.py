@@ -16,6 +16,7 @@ is closed. The outputs are byte for byte those of the per-frame path
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import Counter
 from collections.abc import Callable
@@ -205,13 +206,12 @@ class _BulkWriter:
 
     def _blf(self, chunk: Frames, lo: int, hi: int) -> None:
         """python-can's CAN_MESSAGE objects (the bytes of the writer's one-struct path)."""
-        bw = self.w._writer
         fl = chunk.flags[lo:hi]
         dlc = chunk.dlc[lo:hi]
         simple = ((fl & (ERROR | FD)) == 0) & (dlc <= 8)
         if not simple.all():  # FD and error frames: python-can's own path, in order
             bounds = [0, *(np.flatnonzero(simple[1:] != simple[:-1]) + 1).tolist(), hi - lo]
-            for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            for a, b in itertools.pairwise(bounds):
                 if simple[a]:
                     self._blf_run(chunk, lo + a, lo + b)
                 else:

@@ -35,17 +35,14 @@ from __future__ import annotations
 
 import contextlib
 import math
-import struct
 import zlib
 from collections import Counter
-from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Generator, Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import can
 import numpy as np
-from can.io import blf as _canblf
 
 from gateway.errors import InputError
 from gateway.files.logs import blf as _blf
@@ -58,6 +55,7 @@ from gateway.files.logs.read import (
     _one_line,
     _open,
     channel_name,
+    finish_report,
 )
 
 #: frames per chunk of the text readers and of python-can's fallback
@@ -162,9 +160,9 @@ class Frames:
                 | (RX if m.is_rx else 0)
             )  # fmt: skip
             key = (type(m.channel), m.channel)
-            c = chan_index.get(key)  # type: ignore[arg-type]
+            c = chan_index.get(key)
             if c is None:
-                c = chan_index[key] = len(chan_index)  # type: ignore[index]
+                c = chan_index[key] = len(chan_index)
             chans[i] = c
         for i, mark in enumerate(marks):
             flags[i] |= mark
@@ -196,7 +194,9 @@ def concat(parts: Sequence[Frames]) -> Frames:
         )
         chans.append(remap[p.channel])
     data = [
-        p.data if p.data.shape[1] == width else np.pad(p.data, ((0, 0), (0, width - p.data.shape[1])))
+        p.data
+        if p.data.shape[1] == width
+        else np.pad(p.data, ((0, 0), (0, width - p.data.shape[1])))
         for p in parts
     ]
     return Frames(
@@ -230,7 +230,7 @@ class _Irregular(Exception):
 class BulkBLFReader(_blf.AuditedBLFReader):
     """:class:`AuditedBLFReader` whose containers come out as :class:`Frames`."""
 
-    def _container(self, data: bytes, offset: int) -> Iterator[Any]:  # type: ignore[override]
+    def _container(self, data: bytes, offset: int) -> Iterator[Any]:
         full = self._tail + data if self._tail else data
         try:
             frames, end, kinds = self._parse_arrays(full)
@@ -384,7 +384,9 @@ class BulkBLFReader(_blf.AuditedBLFReader):
                 (fd & 0x10 != 0) * REMOTE + (direction == 0) * RX + (fd & 0x1000 != 0) * FD
                 + (fd & 0x2000 != 0) * BRS + (fd & 0x4000 != 0) * ESI
             )  # fmt: skip
-        flags = np.asarray(flags, np.uint8) | ((ident & np.uint64(0x80000000)) != 0).astype(np.uint8)
+        flags = np.asarray(flags, np.uint8) | ((ident & np.uint64(0x80000000)) != 0).astype(
+            np.uint8
+        )
         channel, channels = _channels_of(chan, 1)
         return Frames(
             t[sel], (ident & np.uint64(0x1FFFFFFF)).astype(np.uint32), flags, dlc,
@@ -412,31 +414,23 @@ def candump_error_class(id_text: str) -> bool:
 
 def _candump(lines: Iterable[str]) -> Iterator[Frames]:
     """candump -L lines as python-can's ``CanutilsLogReader`` reads them, in chunks."""
-    ts: list[float] = []
-    ids: list[int] = []
-    fl: list[int] = []
-    dlcs: list[int] = []
-    payloads: list[bytes] = []
-    chans: list[Any] = []
+    cols: _Columns = ([], [], [], [], [], [])
     try:
-        yield from _candump_lines(lines, ts, ids, fl, dlcs, payloads, chans)
+        yield from _candump_lines(lines, cols)
     except Exception:
-        if ts:  # the frames before the line: python-can reads on from there
-            yield _text_frames(ts, ids, fl, dlcs, payloads, chans)
+        if cols[0]:  # the frames before the line: python-can reads on from there
+            yield _text_frames(*cols)
         raise
-    if ts:
-        yield _text_frames(ts, ids, fl, dlcs, payloads, chans)
+    if cols[0]:
+        yield _text_frames(*cols)
 
 
-def _candump_lines(
-    lines: Iterable[str],
-    ts: list[float],
-    ids: list[int],
-    fl: list[int],
-    dlcs: list[int],
-    payloads: list[bytes],
-    chans: list[Any],
-) -> Iterator[Frames]:
+#: time, id, flags, DLC, payload and channel of each frame parsed
+_Columns = tuple[list[float], list[int], list[int], list[int], list[bytes], list[Any]]
+
+
+def _candump_lines(lines: Iterable[str], cols: _Columns) -> Iterator[Frames]:
+    ts, ids, fl, dlcs, payloads, chans = cols
     for line in lines:
         temp = line.strip()
         if not temp:
@@ -494,8 +488,8 @@ def _candump_lines(
             payloads.append(payload)
             chans.append(int(chan) if chan.isdigit() else chan)
         if len(ts) >= CHUNK:
-            yield _text_frames(ts, ids, fl, dlcs, payloads, chans)
-            for x in (ts, ids, fl, dlcs, payloads, chans):
+            yield _text_frames(*cols)
+            for x in cols:
                 x.clear()
 
 
@@ -524,9 +518,7 @@ def _text_frames(
             cols = np.arange(flat.size) - np.repeat(starts, lengths)
             data[rows, cols] = flat
     table: dict[Any, int] = {}
-    codes = np.fromiter(
-        (table.setdefault((type(c), c), len(table)) for c in chans), np.int32, n
-    )
+    codes = np.fromiter((table.setdefault((type(c), c), len(table)) for c in chans), np.int32, n)
     return Frames(
         np.array(ts, np.float64), np.array(ids, np.uint32).reshape(n),
         np.array(fl, np.uint8).reshape(n), np.array(dlcs, np.int16).reshape(n), lengths,
@@ -545,8 +537,9 @@ class BulkSource(LogSource):
     frames, times and report as iterating the :class:`LogSource` (``t`` is ``Frames.t``)."""
 
     reader = "python-can"
+    _skip_first: str | None = None
 
-    def raw_chunks(self) -> Iterator[Frames]:
+    def raw_chunks(self) -> Generator[Frames, None, None]:
         """The reader's frames as read (python-can's, or a bulk reader's equal to them);
         sets :attr:`reader` and the audit of a BLF."""
         fmt = self.format
@@ -575,8 +568,10 @@ class BulkSource(LogSource):
         except Exception as exc:  # a line or object it does not take: python-can from here
             with contextlib.suppress(Exception):
                 self._text.close()  # type: ignore[union-attr]
-            why = "a line the bulk reader does not take" if isinstance(exc, _Unparsed) else (
-                _one_line(exc)
+            why = (
+                "a line the bulk reader does not take"
+                if isinstance(exc, _Unparsed)
+                else (_one_line(exc))
             )
             yield from self._python_can(delivered, why)
 
@@ -592,8 +587,9 @@ class BulkSource(LogSource):
     def _python_can(self, skip: int, why: str | None) -> Iterator[Frames]:
         if why is not None:
             self.reader = (
-                f"bulk, then python-can from frame {skip + 1} ({why})" if skip else
-                f"python-can ({why})"
+                f"bulk, then python-can from frame {skip + 1} ({why})"
+                if skip
+                else f"python-can ({why})"
             )
         else:
             self.reader = "python-can"
@@ -658,7 +654,7 @@ class BulkSource(LogSource):
         seen = frames = errors = remotes = fds = extended = other = outside = 0
         longest, longest_at, first_t = 0.0, None, None
         channels: Counter[Any] = Counter()
-        self._skip_first: str | None = None
+        self._skip_first = None
         raw = self.raw_chunks()
         try:
             for chunk in raw:
@@ -699,7 +695,9 @@ class BulkSource(LogSource):
                     )  # fmt: skip
                 if went_back.any():
                     rep.backwards += int(np.count_nonzero(went_back))
-                    rep.max_backwards_s = max(rep.max_backwards_s, float(back[: len(t)][went_back].max()))
+                    rep.max_backwards_s = max(
+                        rep.max_backwards_s, float(back[: len(t)][went_back].max())
+                    )
                     if rep.first_backwards is None:
                         rep.first_backwards = int(number[np.argmax(went_back)])
                 inside = (start <= t) & (t < stop)
@@ -727,7 +725,9 @@ class BulkSource(LogSource):
                         marked = (fl & (ERR_CLASS | EXT)) == (ERR_CLASS | EXT)
                         if marked.any():
                             passed.flags = fl = np.where(
-                                marked, (fl | ERROR) & ~np.uint8(EXT | ERR_CLASS), fl & ~np.uint8(ERR_CLASS)
+                                marked,
+                                (fl | ERROR) & ~np.uint8(EXT | ERR_CLASS),
+                                fl & ~np.uint8(ERR_CLASS),
                             ).astype(np.uint8)
                     frames += len(passed)
                     err = (fl & ERROR) != 0
@@ -747,8 +747,10 @@ class BulkSource(LogSource):
             elif lines is not None and not lines.last.endswith("\n"):
                 rep.truncated = f"line {lines.line} is incomplete ({lines.last.strip()!r})"
             else:
-                where = f"{self.path}:{lines.line}" if lines is not None else (
-                    f"{self.path}: after frame {read_before}"
+                where = (
+                    f"{self.path}:{lines.line}"
+                    if lines is not None
+                    else (f"{self.path}: after frame {read_before}")
                 )
                 raise InputError(
                     f"{where}: cannot read this {FORMAT_NAMES[fmt]} log: {_one_line(exc.exc)} "
@@ -757,22 +759,12 @@ class BulkSource(LogSource):
         except (EOFError, zlib.error) as exc:
             rep.truncated = f"the compressed stream ends early ({_one_line(exc)})"
         finally:
-            rep.read, rep.frames, rep.other_channel, rep.outside_range = seen, frames, other, outside
-            rep.error_frames, rep.remote_frames, rep.fd_frames = errors, remotes, fds
-            rep.extended = extended
-            rep.first_t, rep.last_t = first_t, (prev if frames else None)
-            rep.longest_gap_s, rep.longest_gap_at = longest, longest_at
-            rep.channels = Counter({channel_name(c, fmt) or "-": k for c, k in channels.items()})
-            rep.skipped_lines = self._skips
-            rep.skipped_example = self._skip_first
             rep.reader = self.reader
-            audit = self._audit
-            if audit is not None:
-                rep.skipped_objects = audit.skipped(bus_events=True)
-                rep.other_objects = audit.skipped(bus_events=False)
-                rep.notes.extend(audit.notes)
-                if audit.truncated and rep.truncated is None:
-                    rep.truncated = audit.truncated
+            finish_report(
+                rep, (seen, frames, other, outside, errors, remotes, fds, extended),
+                (first_t, prev if frames else None, longest, longest_at), channels,
+                (self._skips, self._skip_first), self._audit,
+            )  # fmt: skip
             raw.close()
         if rep.frames == 0:
             raise InputError(self._why_empty())

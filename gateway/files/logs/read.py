@@ -453,27 +453,11 @@ class LogSource:
                         f"({seen} frames read before)"
                     ) from None
             finally:
-                rep.read, rep.frames, rep.other_channel, rep.outside_range = (
-                    seen,
-                    frames,
-                    other,
-                    outside,
-                )
-                rep.error_frames, rep.remote_frames, rep.fd_frames = errors, remotes, fds
-                rep.extended = extended
-                rep.first_t, rep.last_t = first_t, (prev if frames else None)
-                rep.longest_gap_s, rep.longest_gap_at = longest, longest_at
-                rep.channels = Counter(
-                    {channel_name(c, fmt) or "-": n for c, n in channels.items()}
-                )
-                rep.skipped_lines = skipped.count
-                rep.skipped_example = skipped.first
-                if audit is not None:
-                    rep.skipped_objects = audit.skipped(bus_events=True)
-                    rep.other_objects = audit.skipped(bus_events=False)
-                    rep.notes.extend(audit.notes)
-                    if audit.truncated and rep.truncated is None:
-                        rep.truncated = audit.truncated
+                finish_report(
+                    rep, (seen, frames, other, outside, errors, remotes, fds, extended),
+                    (first_t, prev if frames else None, longest, longest_at), channels,
+                    (skipped.count, skipped.first), audit,
+                )  # fmt: skip
                 self._told, self._done = None, self.size
                 with contextlib.suppress(Exception):
                     reader.stop()
@@ -518,6 +502,31 @@ class LogSource:
             f"{self.path}: no frames in the time range ({rep.read} frames, "
             f"{rep.outside_range} outside --start/--stop)"
         )
+
+
+def finish_report(
+    rep: LogReport,
+    counts: tuple[int, ...],
+    times: tuple[float | None, float | None, float, float | None],
+    channels: Counter[Any],
+    skipped: tuple[int, str | None],
+    audit: Any,
+) -> None:
+    """Write what a read found into its report (the per-frame and the bulk source's):
+    ``counts`` read, passed, other channel, outside the range, error, remote, FD and
+    extended frames; ``times`` first and last time, longest gap and where; the frames
+    per channel as read; the lines python-can skipped (count, first); the BLF audit."""
+    rep.read, rep.frames, rep.other_channel, rep.outside_range = counts[:4]
+    rep.error_frames, rep.remote_frames, rep.fd_frames, rep.extended = counts[4:]
+    rep.first_t, rep.last_t, rep.longest_gap_s, rep.longest_gap_at = times
+    rep.channels = Counter({channel_name(c, rep.format) or "-": n for c, n in channels.items()})
+    rep.skipped_lines, rep.skipped_example = skipped
+    if audit is not None:
+        rep.skipped_objects = audit.skipped(bus_events=True)
+        rep.other_objects = audit.skipped(bus_events=False)
+        rep.notes.extend(audit.notes)
+        if audit.truncated and rep.truncated is None:
+            rep.truncated = audit.truncated
 
 
 def _fix_candump_error(msg: can.Message, lines: _Lines | None) -> None:
