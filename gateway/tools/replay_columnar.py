@@ -186,7 +186,8 @@ class _BulkWriter:
         self.w = writer
         self.fmt = writer.fmt
         self.fast_blf = self.fmt == "blf" and _write._FAST_BLF
-        self._chan: dict[int, Any] = {}
+        self._cached: Frames | None = None
+        self._records = memoryview(b"")
 
     def write(self, chunk: Frames, lo: int, hi: int) -> None:
         if hi <= lo:
@@ -221,11 +222,26 @@ class _BulkWriter:
 
     def _blf_run(self, chunk: Frames, lo: int, hi: int) -> None:
         bw = self.w._writer
-        fl = chunk.flags[lo:hi]
-        dlc = chunk.dlc[lo:hi]
-        t = chunk.t[lo:hi]
         if bw.start_timestamp is None:
-            bw.start_timestamp = int(float(t[0]) * 1000) / 1000
+            bw.start_timestamp = int(float(chunk.t[lo]) * 1000) / 1000
+        if self._cached is not chunk:  # the objects of the whole chunk, built once
+            self._cached = chunk
+            self._records = memoryview(self._objects(chunk, bw))
+        bw._buffer.append(self._records[48 * lo : 48 * hi])
+        bw._buffer_size += 48 * (hi - lo)
+        bw.object_count += hi - lo
+        bw.stop_timestamp = float(chunk.t[hi - 1])
+        while bw._buffer_size >= bw.max_container_size:
+            bw._flush()
+        self.w.frames += hi - lo
+
+    def _objects(self, chunk: Frames, bw: Any) -> bytes:
+        """Every frame of ``chunk`` as the writer's 48-byte CAN_MESSAGE object (only those of
+        classic data and remote frames are used)."""
+        lo, hi = 0, len(chunk)
+        fl = chunk.flags[lo:hi]
+        dlc = np.minimum(chunk.dlc[lo:hi], 255)
+        t = chunk.t[lo:hi]
         ns = ((t - bw.start_timestamp) * 1e9).astype(np.int64)
         ns = np.where(ns > 0, ns, 0)
         chan = np.array([self._blf_channel(bw, c) for c in chunk.channels] or [0], np.uint16)
@@ -242,13 +258,7 @@ class _BulkWriter:
         rec["dlc"] = dlc
         rec["id"] = chunk.can_id[lo:hi] | np.where(fl & EXT, np.uint32(0x80000000), np.uint32(0))
         rec["data"] = chunk.data[lo:hi, :8]
-        bw._buffer.append(rec.tobytes())
-        bw._buffer_size += 48 * (hi - lo)
-        bw.object_count += hi - lo
-        bw.stop_timestamp = float(t[-1])
-        while bw._buffer_size >= bw.max_container_size:
-            bw._flush()
-        self.w.frames += hi - lo
+        return rec.tobytes()
 
     def _blf_channel(self, bw: Any, channel: Any) -> int:
         number = channel2int(channel)
