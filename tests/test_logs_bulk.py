@@ -226,3 +226,26 @@ def test_frames_round_trip_messages():
     assert [fields(m) for m in f.messages()] == [fields(m) for m in msgs]
     assert f.data.shape == (500, 64)
     assert np.all(f.key[f.flags & 1 == 1] & 0x80000000)
+
+
+@pytest.mark.parametrize("chunk", [None, 7])
+def test_nan_times_and_bus_error_lines_as_the_per_frame_source(tmp_path, monkeypatch, chunk):
+    """Frames stamped nan or inf are left out with where the first is; a bus error
+    frame's line gives it id, data and channel (python-can's reader leaves them out)."""
+    from gateway.files.logs import bulk as bulk_mod
+
+    if chunk:
+        monkeypatch.setattr(bulk_mod, "CHUNK", chunk)
+    lines = [f"({1.0 + k * 0.01:f}) can{k % 2} 1{k % 10:02X}#0011{k % 256:02X}\n"
+             for k in range(60)]  # fmt: skip
+    lines[3] = "(1.030000) can1 20000080#0000000000000000 R\n"
+    lines[11] = "(nan) can0 123#00\n"
+    lines[12] = "(1.120000) can0 20000004#0004000000000000\n"
+    lines[20] = "(inf) can1 123#01\n"
+    lines[33] = "(1.330000) vcan3 20000084#00080000000000AA\n"
+    path = tmp_path / "odd.log"
+    path.write_text("".join(lines))
+    src = compare_sources(path)
+    assert src.report.no_time == 2 and src.report.first_no_time == f"{path}:12"
+    for ch in ("can0", "can1"):
+        compare_sources(path, channel=ch)

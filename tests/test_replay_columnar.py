@@ -11,6 +11,7 @@ the reader. What the columnar path does not take falls back, and the summary say
 from __future__ import annotations
 
 import json
+import math
 import random
 
 import can
@@ -22,23 +23,32 @@ from kit import BENCH_YAML, ROOT
 from gateway.cli import main
 from gateway.daemon.builder import load
 from gateway.files.logs import read_logs
-from gateway.tools.replay import replay
+from gateway.tools.replay import ReplayOptions, own_ids, replay
 
 SCENARIOS = ROOT / "config" / "scenarios"
 LOGS = ROOT / "tests" / "fixtures" / "logs"
 E2E_YAML = ROOT / "config" / "bench-e2e.yaml"
 
 
-def both(log, tmp_path, config=BENCH_YAML, fmt=None, mode=None, **kw):
-    """Replay ``log`` on both paths; assert the outputs equal; the columnar summary."""
+def both(log, tmp_path, config=BENCH_YAML, fmt=None, mode=None, options=None, **kw):
+    """Replay ``log`` on both paths (``options``: :class:`ReplayOptions`); assert the
+    outputs equal; the columnar summary."""
     out = {}
     for path in (False, None):
         gw = load(config, mode=mode)
         logs = read_logs([log], **kw)
         d = tmp_path / f"out-{path}"
         out[path] = (d, replay(gw, logs, d, log_names=[log], fmt=fmt, progress=False,
-                                columnar=path))  # fmt: skip
+                                options=options, columnar=path))  # fmt: skip
     (a, sa), (b, sb) = out[False], out[None]
+    same_outputs(a, b)
+    assert sa.path == "per-frame (asked for)"
+    return sb
+
+
+def same_outputs(a, b):
+    """Every file of the output directories ``a`` and ``b`` byte for byte equal (the
+    summaries but for the path, the readers and the directory)."""
     names = sorted(p.name for p in a.iterdir())
     assert names == sorted(p.name for p in b.iterdir())
     for name in names:
@@ -53,8 +63,6 @@ def both(log, tmp_path, config=BENCH_YAML, fmt=None, mode=None, **kw):
             assert jb == ja
         else:
             assert (b / name).read_bytes() == (a / name).read_bytes(), name
-    assert sa.path == "per-frame (asked for)"
-    return sb
 
 
 @pytest.fixture(scope="module")
@@ -110,8 +118,10 @@ def test_what_it_does_not_take_falls_back_and_says_why(simulated, tmp_path):
 # -- random logs ---------------------------------------------------------------------
 
 
-def random_log(path, seed, drop, jitter, bad, seconds):
-    """The bench config's sensor frames at 100 Hz with faults of the bus and the file."""
+def random_log(path, seed, drop, jitter, bad, seconds, pauses=(), own=0.0):
+    """The bench config's sensor frames at 100 Hz with faults of the bus and the file;
+    ``pauses``: (at, length) the log pauses ``length`` s at ``at`` of its frames (a
+    fraction); ``own``: the share of cycles with a frame of the gateway's own ids."""
     gw = load(BENCH_YAML)
     db = gw.db
     rng = random.Random(seed)
@@ -195,7 +205,19 @@ def random_log(path, seed, drop, jitter, bad, seconds):
                     channel=0,
                 )
             )
+    if own:
+        mine = sorted(own_ids(gw.config, db))
+        for k in range(int(seconds * 100)):
+            if rng.random() < own:
+                key = rng.choice(mine)
+                msgs.append(can.Message(timestamp=t0 + k * 0.01 + 0.0045,
+                                        arbitration_id=key & 0x1FFFFFFF,
+                                        is_extended_id=bool(key & 0x80000000),
+                                        data=rng.randbytes(8), channel=0))  # fmt: skip
     msgs.sort(key=lambda m: m.timestamp)
+    for at, length in sorted(pauses):
+        for m in msgs[int(at * len(msgs)) :]:
+            m.timestamp += length
     if jitter > 0.012:  # some steps back (taken at the previous frame's time)
         for m in msgs[5::97]:
             m.timestamp -= 0.0005
@@ -238,3 +260,122 @@ def test_the_sweep_capture_takes_the_columnar_path_with_the_same_inputs(tmp_path
     assert (a.origin, a.first_t, a.pipeline, a.warnings) == (b.origin, b.first_t, b.pipeline,
                                                              b.warnings)  # fmt: skip
     assert b.log["reader"] == "bulk" and a.log["reader"] == "python-can"
+
+
+# -- the replay's options (gaps, own frames, carried state, Resets on cue), fleets -------
+
+
+@settings(max_examples=14, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    seed=st.integers(0, 2**31),
+    drop=st.sampled_from([0.0, 0.05, 0.5]),
+    jitter=st.sampled_from([0.0, 0.009, 0.02]),
+    bad=st.sampled_from([0.0, 0.05]),
+    suffix=st.sampled_from([".blf", ".log"]),
+    pauses=st.lists(
+        st.tuples(st.floats(0.05, 0.95), st.sampled_from([0.03, 0.3, 2.5, 40.0, 3 * 86400.0])),
+        max_size=3,
+    ),
+    max_gap=st.sampled_from([None, 0.02, 0.25, math.inf]),
+    carry=st.booleans(),
+    reset_at=st.lists(st.floats(0.0, 8.0), max_size=3),
+    own=st.sampled_from([0.0, 0.1]),
+    keep_own=st.booleans(),
+    chunk=st.sampled_from([None, 97]),
+)
+def test_random_logs_with_gaps_own_frames_and_resets_on_cue_the_same_on_both_paths(
+    tmp_path_factory, seed, drop, jitter, bad, suffix, pauses, max_gap, carry, reset_at, own,
+    keep_own, chunk,
+):  # fmt: skip
+    from gateway.files.logs import bulk
+
+    d = tmp_path_factory.mktemp("opt")
+    log = random_log(d / f"g{suffix}", seed, drop, jitter, bad, 3.0, pauses=pauses, own=own)
+    options = ReplayOptions(max_gap=max_gap, carry_state=carry, reset_at=tuple(reset_at),
+                            keep_own_frames=keep_own)  # fmt: skip
+    saved = bulk.CHUNK
+    bulk.CHUNK = chunk or saved  # short chunks: gaps and steps across their edges
+    try:
+        s = both(log, d, options=options)
+    finally:
+        bulk.CHUNK = saved
+    assert s.path == "columnar"
+    if own:
+        assert s.own_frames and s.own_frames_kept == keep_own
+
+
+def test_a_replays_own_output_log_replayed_again(simulated, tmp_path):
+    """The output log of a replay holds the gateway's own frames: left out by default,
+    kept when asked, the same on both paths."""
+    first = both(simulated("paper", ".blf"), tmp_path / "first")
+    out = tmp_path / "first" / "out-None" / "paper.blf"
+    assert first.frames_out > 0
+    for keep in (False, True):
+        s = both(out, tmp_path / f"again-{keep}", options=ReplayOptions(keep_own_frames=keep))
+        assert s.path == "columnar"
+        assert sum(s.own_frames.values()) == first.frames_out
+        assert s.own_frames_kept == keep
+
+
+@pytest.mark.parametrize("carry", [False, True])
+@pytest.mark.parametrize("suffix", [".blf", ".log"])
+def test_gaps_of_days_with_resets_on_cue_and_the_state_carried(tmp_path, carry, suffix):
+    log = random_log(tmp_path / f"gap{suffix}", 11, 0.01, 0.004, 0.02, 6.0,
+                     pauses=[(0.3, 2 * 86400.0), (0.7, 5.0)])  # fmt: skip
+    options = ReplayOptions(carry_state=carry, reset_at=(0.5, 2.0, 2 * 86400.0 + 3.0, 9e6),
+                            reset_variables=("PITCH_RATE",))  # fmt: skip
+    s = both(log, tmp_path, options=options)
+    assert s.path == "columnar"
+    assert len(s.gaps) == 2 and all(g["carried"] == carry for g in s.gaps)
+    assert len(s.resets) == 3 and any("--reset-at after the last step" in w for w in s.warnings)
+    assert '"kind": "gap"' in next(tmp_path.glob("out-None/*.events.jsonl")).read_text()
+
+
+def test_the_default_cli_replay_takes_the_columnar_path(simulated, tmp_path, capsys):
+    log = simulated("paper", ".blf")
+    assert main(["replay", str(log), "-c", str(BENCH_YAML), "-o", str(tmp_path / "a")]) == 0
+    assert "replay path: columnar; read by paper.blf: bulk" in capsys.readouterr().out
+    assert main(["replay", str(log), "-c", str(BENCH_YAML), "-o", str(tmp_path / "b"),
+                 "--per-frame", "--max-gap", "0.5", "--carry-state", "--reset-at", "1,2",
+                 "--keep-own-frames"]) == 0  # fmt: skip
+    assert "replay path: per-frame (asked for)" in capsys.readouterr().out
+    assert main(["replay", str(log), "-c", str(BENCH_YAML), "-o", str(tmp_path / "c"),
+                 "--max-gap", "0.5", "--carry-state", "--reset-at", "1,2",
+                 "--keep-own-frames"]) == 0  # fmt: skip
+    assert "replay path: columnar" in capsys.readouterr().out
+    same_outputs(tmp_path / "b", tmp_path / "c")
+
+
+def test_a_fleets_logs_take_the_same_path_as_one_replay(simulated, tmp_path):
+    from gateway.tools.replay_fleet import fleet
+
+    logs = [simulated("paper", ".blf"), simulated("dropout", ".log"), simulated("spike", ".asc")]
+    gaps = random_log(tmp_path / "gaps.log", 5, 0.02, 0.004, 0.02, 3.0, pauses=[(0.5, 30.0)],
+                      own=0.1)  # fmt: skip
+    logs.append(gaps)
+    seen = []
+    runs = {}
+    for columnar in (False, None):
+        out = tmp_path / f"fleet-{columnar}"
+        runs[columnar] = fleet(BENCH_YAML, logs, out, progress=False, columnar=columnar)
+        seen.append(out)
+    a, b = seen
+    assert (a / "fleet.csv").read_bytes() == (b / "fleet.csv").read_bytes()
+    for o in runs[None].outcomes:
+        assert o.error is None and o.summary["path"] == "columnar"
+        same_outputs(a / o.unit.name, b / o.unit.name)
+    assert all(o.summary["path"] == "per-frame (asked for)" for o in runs[False].outcomes)
+
+
+@pytest.mark.parametrize("fmt", ["log", "blf"])
+def test_nan_times_and_bus_error_lines_replay_the_same(tmp_path, fmt):
+    log = random_log(tmp_path / "e.log", 9, 0.0, 0.0, 0.0, 2.0)
+    lines = log.read_text().splitlines(keepends=True)
+    lines[40] = "(nan) can0 123#00\n"
+    lines[41] = lines[41].split(")")[0] + ") can0 20000040#0000000000000000 R\n"
+    lines[90] = lines[90].split(")")[0] + ") vcan3 20000084#00080000000000AA\n"
+    lines[95] = lines[95].split(")")[0] + ") can0 20000100#0000000000000000 R\n"
+    log.write_text("".join(lines))
+    s = both(log, tmp_path, fmt=fmt)
+    assert s.path == "columnar" and s.logs[0]["no_time"] == 1
+    assert s.pipeline["bus_off"] == 1 and s.pipeline["restarted"] == 1

@@ -225,6 +225,7 @@ def run_fleet(args: argparse.Namespace) -> int:
         scheduler=args.scheduler,
         progress=args.progress,
         on_done=done,
+        columnar=False if args.per_frame else None,
     )
     n, failed = len(result.outcomes), len(result.failed)
     print(f"replayed {n - failed} of {n} logs in {result.seconds:.1f} s: "

@@ -1,17 +1,20 @@
 """The columnar replay: a log read in chunks of arrays, fed to the pipeline per step.
 
-:func:`gateway.tools.replay.replay` takes this path when it can
-(:func:`columnar_runner` says why not otherwise, and the summary shows it): one log
-(several are merged frame by frame), a config :mod:`gateway.core.columnar` takes
-(timer mode, no E2E-protected inputs, no Reset inhibit conditions) and no replay
-option beyond those it knows (:data:`KNOWN_OPTIONS`; an option added to ``replay``
-later keeps the per-frame path until it is taught here). The steps are the stepping
-core's own (:class:`gateway.core.stepper.Stepper`), at the same slot deadlines: for
-each deadline the frames before it are fed at once (:class:`ColumnarFeed`), written to
-the output log in bulk (BLF and candump: the bytes python-can's writers make, built
-with numpy or one format per frame; ASC through python-can's writer), then the slot
-is closed. The outputs are byte for byte those of the per-frame path
-(tests/test_replay_columnar.py).
+:func:`gateway.tools.replay.replay` takes this path when it can (:func:`why_not_columnar`
+says why not otherwise, and the summary shows it): one log (several are merged frame by
+frame), one bus (redundant buses admit and deduplicate each frame on its own) and a
+config :mod:`gateway.core.columnar` takes (timer mode, no E2E-protected inputs, no Reset
+inhibit conditions). Every replay option is the per-frame path's: gaps crossed
+(``max_gap``, the state carried or not), Resets on cue (the stepping core's own
+schedule), the gateway's own frames left out before their time is looked at, or kept.
+
+The steps are the stepping core's own (:class:`gateway.core.stepper.Stepper`), at the
+same slot deadlines: for each deadline the frames before it are fed at once
+(:class:`ColumnarFeed`), written to the output log in bulk (BLF and candump: the bytes
+python-can's writers make, built with numpy or one format per frame; ASC through
+python-can's writer), then the slot is closed; a pause longer than ``max_gap`` is
+crossed between two frames as :meth:`Stepper.run` crosses it. The outputs are byte for
+byte those of the per-frame path (tests/test_replay_columnar.py).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ def why_not_columnar(gateway: Any, logs: Any, pipeline: Any = None) -> str | Non
     pipeline = gateway.pipeline if pipeline is None else pipeline
     if len(logs.sources) != 1:
         return "several logs are merged frame by frame"
-    if pipeline.redundancy is not None:
+    if pipeline.redundancy is not None or logs.sources[0].buses is not None:
         return "redundant buses: each frame is admitted or deduplicated on its own"
     return unsupported(pipeline, gateway.settings.mode)
 
@@ -45,7 +48,7 @@ def bulk_source(logs: Any) -> BulkSource:
     """The one log of ``logs`` as a :class:`BulkSource` (put in its place, so that the
     set's reports are the bulk source's)."""
     old = logs.sources[0]
-    src = BulkSource(old.path, channel=old.channel, buses=old.buses)
+    src = BulkSource(old.path, channel=old.channel)
     src.start, src.stop = old.start, old.stop
     logs.sources[0] = src
     return src
@@ -101,10 +104,18 @@ def run_columnar(
                     lanes_of.see(int(key[i]), chunk.channels[int(chunk.channel[i])])
         return None if keep_own else mine
 
+    tick = getattr(logs, "tick", None)  # a fleet's count of frames read (replay_fleet)
+    read = [0]
+
+    def told(size: int) -> None:
+        progress(src.bytes_read())
+        read[0] += size
+        if tick is not None:
+            tick(read[0])
+
     feed = ColumnarFeed(gateway.pipeline)
-    n = drive(feed, src, start, on_step, on_chunk, out.write,
-              lambda _n: progress(src.bytes_read()), max_gap=max_gap, carry=carry,
-              on_gap=on_gap)  # fmt: skip
+    n = drive(feed, src, start, on_step, on_chunk, out.write, told, max_gap=max_gap,
+              carry=carry, on_gap=on_gap)  # fmt: skip
     gateway.columnar_paths = feed.paths
     return n
 
@@ -287,7 +298,8 @@ class _BulkWriter:
             f = int(fl_all[i])
             head = f"({ts:f}) {names[ch_all[i]]}"
             if f & ERROR:
-                ident, eol = "20000080#", "\n"
+                # the error class as the id, python-can's bus error for none (_CandumpWriter)
+                ident, eol = f"{0x20000000 | (int(ids[i]) or 0x80):08X}#", "\n"
             else:
                 ident = f"{int(ids[i]):08X}#" if f & EXT else f"{int(ids[i]):03X}#"
                 eol = " R\n" if f & RX else " T\n"

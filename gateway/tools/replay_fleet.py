@@ -88,6 +88,7 @@ class FleetSpec:
     start: float | None = None
     stop: float | None = None
     plot: bool = False  # each log's figures (where matplotlib is installed)
+    columnar: bool | None = None  # the replay's path: None its choice, False per frame
     topic: str | None = None  # the Dask event topic a worker reports its frames on
 
 
@@ -162,7 +163,8 @@ def plan(paths: Sequence[str | Path], outdir: str | Path) -> list[LogUnit]:
 
 @dataclass
 class _Counted(LogSet):
-    """The log's frames as they are, ``tick(frames so far)`` every PROGRESS_EVERY."""
+    """The log's frames as they are, ``tick(frames so far)`` every PROGRESS_EVERY (the
+    columnar replay, which reads the source in chunks, calls it after each chunk)."""
 
     tick: Callable[[int], None] | None = None
 
@@ -203,6 +205,7 @@ def replay_log(
             log_names=[unit.path],
             fmt=spec.fmt,
             progress=False,
+            columnar=spec.columnar,
         )
         if spec.plot:
             from gateway.tools import plot
@@ -396,11 +399,14 @@ def fleet(
     scheduler: str | None = None,
     progress: bool | None = None,
     on_done: Callable[[LogOutcome], None] | None = None,
+    columnar: bool | None = None,
 ) -> FleetResult:
     """Replay every log on its own into OUTDIR/NAME and write ``fleet.csv`` (and, with
     ``plot``, each log's figures and ``fleet.png``); on a Dask LocalCluster of
     ``workers`` processes, on the cluster at ``scheduler``, or else in this process.
-    ``on_done(outcome)`` is told of each log as it ends, in the order they end."""
+    ``on_done(outcome)`` is told of each log as it ends, in the order they end.
+    ``columnar``: each log's replay path, as :func:`gateway.tools.replay.replay`'s (None:
+    the columnar one where it can replay the log, False: frame by frame)."""
     from gateway.daemon.builder import load
 
     began = time.perf_counter()
@@ -410,7 +416,7 @@ def fleet(
     names = [v.name for v in load(config_path, mode=mode).config.variables]  # checked once
     out = output_dir(outdir)
     units = plan(logs, out)
-    spec = FleetSpec(config_path, mode, fmt, channel, start, stop, plot)
+    spec = FleetSpec(config_path, mode, fmt, channel, start, stop, plot, columnar=columnar)
     outcomes: dict[int, LogOutcome] = {}
     with contextlib.ExitStack() as stack:
         bars = _Bars(progress, len(units))

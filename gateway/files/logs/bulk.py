@@ -50,6 +50,7 @@ from gateway.files.logs.read import (
     _CAN_ERR_FLAG,
     FORMAT_NAMES,
     LogSource,
+    _byte_counter,
     _capture_skips,
     _Lines,
     _one_line,
@@ -401,6 +402,29 @@ class _Unparsed(Exception):
     """A line the bulk parser does not take: python-can reads the file from there."""
 
 
+#: what a candump bus error frame is given from its line: id, data, channel
+BusError = tuple[int, bytes, Any]
+
+
+def bus_error_fix(text: str) -> BusError | None:
+    """The id, data and channel of a candump bus error frame's line (python-can's reader
+    leaves them out), as the per-frame source gives them (``_fix_candump_error``); None
+    where it gives none."""
+    hash_at = text.find("#")
+    begin = text.rfind(" ", 0, hash_at) + 1
+    if hash_at - begin != 8 or text[begin] in "01":
+        return None
+    try:
+        ident = int(text[begin:hash_at], 16)
+        if not ident & _CAN_ERR_FLAG:
+            return None
+        data = bytes.fromhex(text[hash_at + 1 :].split()[0])
+        channel = text.split()[1]
+    except (ValueError, IndexError):
+        return None
+    return ident & 0x1FFFFFFF, data, int(channel) if channel.isdigit() else channel
+
+
 def candump_error_class(id_text: str) -> bool:
     """Whether python-can returned this candump id as an extended data frame although it is
     an error class (8 hex digits with the CAN error flag, not a bus error)."""
@@ -412,11 +436,13 @@ def candump_error_class(id_text: str) -> bool:
         return False
 
 
-def _candump(lines: Iterable[str]) -> Iterator[Frames]:
-    """candump -L lines as python-can's ``CanutilsLogReader`` reads them, in chunks."""
+def _candump(lines: Iterable[str], fixes: dict[int, BusError]) -> Iterator[Frames]:
+    """candump -L lines as python-can's ``CanutilsLogReader`` reads them, in chunks;
+    ``fixes`` gets what the source gives a bus error frame (:func:`bus_error_fix`), by
+    frame number."""
     cols: _Columns = ([], [], [], [], [], [])
     try:
-        yield from _candump_lines(lines, cols)
+        yield from _candump_lines(lines, cols, fixes)
     except Exception:
         if cols[0]:  # the frames before the line: python-can reads on from there
             yield _text_frames(*cols)
@@ -429,8 +455,11 @@ def _candump(lines: Iterable[str]) -> Iterator[Frames]:
 _Columns = tuple[list[float], list[int], list[int], list[int], list[bytes], list[Any]]
 
 
-def _candump_lines(lines: Iterable[str], cols: _Columns) -> Iterator[Frames]:
+def _candump_lines(
+    lines: Iterable[str], cols: _Columns, fixes: dict[int, BusError]
+) -> Iterator[Frames]:
     ts, ids, fl, dlcs, payloads, chans = cols
+    done = 0  # frames of the chunks yielded
     for line in lines:
         temp = line.strip()
         if not temp:
@@ -449,6 +478,8 @@ def _candump_lines(lines: Iterable[str], cols: _Columns) -> Iterator[Frames]:
         if "#" in chan or not stamp.startswith("(") or not stamp.endswith(")"):
             raise _Unparsed
         t = float(stamp[1:-1])
+        if not math.isfinite(t):  # python-can's reader, where the line is told
+            raise _Unparsed
         id_text, _, data = frame.partition("#")
         if not _ or not id_text.isascii():
             raise _Unparsed
@@ -471,6 +502,9 @@ def _candump_lines(lines: Iterable[str], cols: _Columns) -> Iterator[Frames]:
             payload = bytes.fromhex(data)
             dlc = len(payload)
         if can_id & _CAN_ERR_FLAG and can_id & _CAN_ERR_BUSERROR:
+            fix = bus_error_fix(line)
+            if fix is not None:
+                fixes[done + len(ts) + 1] = fix
             ts.append(t)
             ids.append(0)
             # python-can: Message(is_error_frame=True), extended by default
@@ -488,6 +522,7 @@ def _candump_lines(lines: Iterable[str], cols: _Columns) -> Iterator[Frames]:
             payloads.append(payload)
             chans.append(int(chan) if chan.isdigit() else chan)
         if len(ts) >= CHUNK:
+            done += len(ts)
             yield _text_frames(*cols)
             for x in cols:
                 x.clear()
@@ -545,6 +580,8 @@ class BulkSource(LogSource):
         fmt = self.format
         self._audit: Any = None
         self._skips = 0
+        self._fixes: dict[int, BusError] = {}  # candump bus error frames, by frame number
+        self._no_time: dict[int, str] = {}  # frames stamped nan or inf: where, by number
         if fmt not in BULK_FORMATS:
             yield from self._python_can(0, None)
             return
@@ -556,9 +593,10 @@ class BulkSource(LogSource):
             if fmt == "blf":
                 it: Iterator[Frames] = self._blf()
             else:
-                _, lines, _ = _open(self.path, fmt)
+                reader, lines, _ = _open(self.path, fmt)
                 self._text = lines
-                it = _candump(lines)  # type: ignore[arg-type]
+                self._told = _byte_counter(reader)
+                it = _candump(lines, self._fixes)  # type: ignore[arg-type]
             self.reader = "bulk"
             for chunk in it:
                 delivered += len(chunk)
@@ -582,6 +620,7 @@ class BulkSource(LogSource):
         raw: Any = gzip.open(self.path, "rb") if gz else open(self.path, "rb")  # noqa: SIM115
         reader = BulkBLFReader(raw, str(self.path), None if gz else _blf.file_size(str(self.path)))
         self._audit = reader
+        self._told = _byte_counter(reader)
         yield from reader  # type: ignore[misc]
 
     def _python_can(self, skip: int, why: str | None) -> Iterator[Frames]:
@@ -595,6 +634,7 @@ class BulkSource(LogSource):
             self.reader = "python-can"
         reader, lines, audit = _open(self.path, self.format)
         self._audit = audit
+        self._told = _byte_counter(reader)
         candump = self.format == "log"
         buf: list[can.Message] = []
         marks: list[int] = []
@@ -607,8 +647,14 @@ class BulkSource(LogSource):
                         if seen <= skip:
                             continue
                         buf.append(msg)
+                        if not math.isfinite(msg.timestamp):
+                            self._no_time[seen] = self._where(lines, seen)
                         if candump:
                             marks.append(ERR_CLASS if _error_class_line(msg, lines) else 0)
+                            if msg.is_error_frame and lines is not None:
+                                fix = bus_error_fix(lines.last)
+                                if fix is not None:
+                                    self._fixes[seen] = fix
                         if len(buf) >= CHUNK:
                             yield Frames.from_messages(buf, marks)
                             buf, marks = [], []
@@ -637,11 +683,37 @@ class BulkSource(LogSource):
                 [channel_name(c, self.format) == want for c in chunk.channels] or [False], bool
             )[chunk.channel]
             index, t = index[keep], t[keep]
+        finite = np.isfinite(t)  # nan and inf are left out before the time is looked at
+        if not finite.all():
+            index, t = index[finite], t[finite]
         if not t.size:
             return None
         run = np.maximum.accumulate(np.concatenate(([prev], t)))[:-1]
         bad = (run - t) > _BACK_LIMIT
         return int(index[np.argmax(bad)]) if bad.any() else None
+
+    def _fix_bus_errors(self, chunk: Frames, number: np.ndarray) -> None:
+        """Give the candump bus error frames of ``chunk`` (frame numbers ``number``) the
+        id, data and channel of their lines, as the per-frame source does."""
+        fixes = self._fixes
+        at = [i for i, k in enumerate(number.tolist()) if k in fixes]
+        if not at:
+            return
+        chunk.channels = list(chunk.channels)
+        for i in at:
+            ident, data, channel = fixes.pop(int(number[i]))
+            if len(data) > chunk.data.shape[1]:
+                chunk.data = np.pad(chunk.data, ((0, 0), (0, 64 - chunk.data.shape[1])))
+            chunk.can_id[i] = ident
+            chunk.data[i] = 0
+            chunk.data[i, : len(data)] = np.frombuffer(data, np.uint8)
+            chunk.length[i] = chunk.dlc[i] = len(data)
+            key = next((k for k, c in enumerate(chunk.channels) if type(c) is type(channel)
+                        and c == channel), None)  # fmt: skip
+            if key is None:
+                key = len(chunk.channels)
+                chunk.channels.append(channel)
+            chunk.channel[i] = key
 
     def chunks(self) -> Iterator[Frames]:
         """The frames passed on (channel, range), their times made monotonic; the report."""
@@ -675,6 +747,16 @@ class BulkSource(LogSource):
                     other += int(n - np.count_nonzero(keep))
                     chunk = chunk.take(keep)
                     number = number[keep]
+                    n = len(chunk)
+                finite = np.isfinite(chunk.t)
+                if not finite.all():  # '(nan)' in a candump line: no time to put it at
+                    bad_t = number[~finite]
+                    if rep.first_no_time is None:
+                        rep.first_no_time = self._no_time.get(
+                            int(bad_t[0]), f"{self.path}: after frame {int(bad_t[0])}"
+                        )
+                    rep.no_time += int(bad_t.size)
+                    chunk, number = chunk.take(finite), number[finite]
                     n = len(chunk)
                 if n == 0:
                     continue
@@ -720,7 +802,8 @@ class BulkSource(LogSource):
                     if first_t is None:
                         first_t = float(passed.t[0])
                     fl = passed.flags
-                    extended += int(np.count_nonzero(fl & EXT))
+                    if fmt == "log" and self._fixes:
+                        self._fix_bus_errors(passed, number[inside])
                     if fmt == "log":
                         marked = (fl & (ERR_CLASS | EXT)) == (ERR_CLASS | EXT)
                         if marked.any():
@@ -729,6 +812,7 @@ class BulkSource(LogSource):
                                 (fl | ERROR) & ~np.uint8(EXT | ERR_CLASS),
                                 fl & ~np.uint8(ERR_CLASS),
                             ).astype(np.uint8)
+                    extended += int(np.count_nonzero(fl & EXT))
                     frames += len(passed)
                     err = (fl & ERROR) != 0
                     rem = ~err & ((fl & REMOTE) != 0)
@@ -760,6 +844,7 @@ class BulkSource(LogSource):
             rep.truncated = f"the compressed stream ends early ({_one_line(exc)})"
         finally:
             rep.reader = self.reader
+            self._told, self._done = None, self.size
             finish_report(
                 rep, (seen, frames, other, outside, errors, remotes, fds, extended),
                 (first_t, prev if frames else None, longest, longest_at), channels,
