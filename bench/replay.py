@@ -234,6 +234,9 @@ def measure(log: Path, config: Path, work: Path, extra: tuple[str, ...] = ()) ->
     )  # fmt: skip
     replay_s, rss, cpu_s = out.splitlines()[-1].split()
     shutil.rmtree(outdir, ignore_errors=True)
+    want = "replay path: per-frame" if "--per-frame" in extra else "replay path: columnar"
+    if want not in out:  # a figure of the other path would be mislabelled
+        raise SystemExit(f"{log}: not replayed on the expected path ({want}):\n{out}")
     fmt = log.suffix[1:]
     n_vars = len(yaml.safe_load(config.read_text())["variables"])
     seconds = float(log.stem.rsplit("-", 1)[1].rstrip("s"))

@@ -379,3 +379,22 @@ def test_nan_times_and_bus_error_lines_replay_the_same(tmp_path, fmt):
     s = both(log, tmp_path, fmt=fmt)
     assert s.path == "columnar" and s.logs[0]["no_time"] == 1
     assert s.pipeline["bus_off"] == 1 and s.pipeline["restarted"] == 1
+
+
+@pytest.mark.parametrize("carry", [False, True])
+def test_the_sweep_capture_of_a_log_with_gaps_the_same_on_both_paths(tmp_path, carry):
+    import numpy as np
+
+    from gateway.tools.sweep.capture import capture
+
+    log = random_log(tmp_path / "g.log", 4, 0.05, 0.009, 0.02, 4.0,
+                     pauses=[(0.25, 7.0), (0.6, 86400.0)])  # fmt: skip
+    gw = load(BENCH_YAML)
+    a = capture(gw, log, "PITCH_RATE", columnar=False, carry_state=carry)
+    b = capture(gw, log, "PITCH_RATE", carry_state=carry)
+    for k in ("slot", "values", "valid", "reset", "power_on"):
+        np.testing.assert_array_equal(getattr(b, k), getattr(a, k))
+    assert len(b.gaps) == 2 and b.gaps == a.gaps
+    assert (a.origin, a.first_t, a.pipeline, a.warnings) == (b.origin, b.first_t, b.pipeline,
+                                                             b.warnings)  # fmt: skip
+    assert b.log["reader"] == "bulk"
