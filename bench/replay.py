@@ -267,10 +267,20 @@ def main(argv: list[str] | None = None) -> int:
         help="instead: N alternated runs of the columnar and the per-frame replay with 16 "
         "variables on the short log of each format (medians, CPU time; issue 19's targets)",
     )
+    parser.add_argument(
+        "--against",
+        type=Path,
+        metavar="DIR",
+        help="with --paths: the columnar replay of this tree against that of the source tree "
+        "DIR (another checkout: its gateway package is imported there), alternated, CPU time "
+        "of the replay call alone",
+    )
     args = parser.parse_args(argv)
     long_s, short_s = (120.0, 20.0) if args.quick else (args.long, args.short)
     args.cache.mkdir(parents=True, exist_ok=True)
     print(f"load average {os.getloadavg()[0]:.2f}; logs in {args.cache}", flush=True)
+    if args.paths and args.against:
+        return compare_trees(args, short_s)
     if args.paths:
         return compare_paths(args, short_s)
     results = []
@@ -358,6 +368,62 @@ def compare_paths(args: Any, seconds: float) -> int:
                 f"(CPU ratio {floor / cpu:.2f}), peak RSS {rss / 1024:.0f} MiB",
                 flush=True,
             )
+    print(f"load average now {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+#: one replay in a child, CPU time of the ``replay()`` call alone (no start-up, no imports):
+#: frames, CPU seconds, the path taken
+REPLAY_CALL = (
+    "import sys, tempfile, time\n"
+    "from gateway.daemon.builder import load\n"
+    "from gateway.files.logs import read_logs\n"
+    "from gateway.tools.replay import replay\n"
+    "log, config = sys.argv[1], sys.argv[2]\n"
+    "gw = load(config)\n"
+    "logs = read_logs([log])\n"
+    "with tempfile.TemporaryDirectory() as d:\n"
+    "    t = time.process_time()\n"
+    "    s = replay(gw, logs, d, log_names=[log], progress=False)\n"
+    "    cpu = time.process_time() - t\n"
+    "print(s.frames_in, cpu, s.path.replace(' ', '_'))\n"
+)
+
+
+def compare_trees(args: Any, seconds: float) -> int:
+    """This tree's replay against the tree ``--against``'s, alternated in child processes
+    (each imports the gateway package of its own tree), medians of the CPU time of the
+    replay call."""
+    import statistics
+
+    config = config_for(16, args.cache)
+    trees = {"this": ROOT, "against": args.against.resolve()}
+    for fmt in args.formats.split(","):
+        log = generate(config, seconds, fmt, args.cache, 60.0 if seconds > 60 else seconds)
+        cpu: dict[str, list[float]] = {k: [] for k in trees}
+        frames, paths = 0, {}
+        for _ in range(args.paths):
+            for name, tree in trees.items():
+                proc = subprocess.run(
+                    [sys.executable, "-c", REPLAY_CALL, str(log), str(config)],
+                    capture_output=True, text=True, check=False, cwd=tree,
+                )  # fmt: skip
+                if proc.returncode != 0:
+                    raise SystemExit(f"replay in {tree} failed:\n{proc.stderr}")
+                n, c, path = proc.stdout.split()
+                frames, paths[name] = int(n), path
+                cpu[name].append(float(c))
+        med = {k: statistics.median(v) for k, v in cpu.items()}
+        print(
+            f"  {fmt}: {frames} frames, CPU us a frame (median of {args.paths}, alternated): "
+            f"this tree {med['this'] * 1e6 / frames:.2f} ({paths['this']}), {args.against} "
+            f"{med['against'] * 1e6 / frames:.2f} ({paths['against']}); "
+            f"{med['against'] / med['this']:.2f}x; load average "
+            f"{os.getloadavg()[0]:.2f}",
+            flush=True,
+        )
+        for k, v in cpu.items():
+            print(f"    {k}: " + " ".join(f"{x * 1e6 / frames:.2f}" for x in v), flush=True)
     print(f"load average now {os.getloadavg()[0]:.2f}")
     return 0
 

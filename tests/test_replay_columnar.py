@@ -398,3 +398,69 @@ def test_the_sweep_capture_of_a_log_with_gaps_the_same_on_both_paths(tmp_path, c
     assert (a.origin, a.first_t, a.pipeline, a.warnings) == (b.origin, b.first_t, b.pipeline,
                                                              b.warnings)  # fmt: skip
     assert b.log["reader"] == "bulk"
+
+
+# -- the outputs of a chunk of steps at once ---------------------------------------------
+
+
+def _flushes(monkeypatch):
+    """Count the writes of a chunk of steps' outputs."""
+    from gateway.tools import replay_columnar
+
+    calls = []
+    real = replay_columnar._ChunkOutputs.flush
+
+    def flush(self):
+        calls.append(self.n)
+        real(self)
+
+    monkeypatch.setattr(replay_columnar._ChunkOutputs, "flush", flush)
+    return calls
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".log"])
+def test_outputs_written_many_steps_at_once_in_short_runs(simulated, tmp_path, monkeypatch,
+                                                         suffix):  # fmt: skip
+    """Runs of steps cut anywhere (7 steps, or 100 input frames) give the same bytes."""
+    from gateway.tools import replay_columnar
+
+    monkeypatch.setattr(replay_columnar, "MAX_STEPS", 7)
+    monkeypatch.setattr(replay_columnar, "MAX_FRAMES", 100)
+    calls = _flushes(monkeypatch)
+    s = both(simulated("dropout", suffix), tmp_path)
+    assert s.path == "columnar"
+    assert len(calls) > s.cycles / 7 and max(calls) == 7
+
+
+@pytest.mark.parametrize("fmt", ["blf", "log"])
+def test_a_gap_of_many_slots_and_status_every_third_step(tmp_path, monkeypatch, fmt):
+    """A 25 s pause stepped through slot by slot (``max_gap`` 60 s: 2 500 slots in one chunk,
+    written 1 024 steps at a time), another crossed as a gap (the default), and status
+    frames after every third step only."""
+    from kit.configs import bench_dict, write_config
+
+    log = random_log(tmp_path / "a.blf", 5, 0.01, 0.004, 0.02, 4.0)
+    frames = list(can.LogReader(str(log)))
+    half = frames[len(frames) // 2].timestamp
+    for m in frames:
+        if m.timestamp >= half:
+            m.timestamp += 25.0
+    gap = tmp_path / "gap.blf"
+    with can.Logger(str(gap)) as w:
+        for m in frames:
+            w.on_message_received(m)
+    config = write_config(tmp_path, bench_dict(), status_every=3)
+    calls = _flushes(monkeypatch)
+    s = both(gap, tmp_path, config=config, fmt=fmt, options=ReplayOptions(max_gap=60.0))
+    assert s.path == "columnar" and s.cycles > 2800 and not s.gaps
+    assert 1024 in calls
+    s = both(gap, tmp_path / "crossed", config=config, fmt=fmt)
+    assert s.path == "columnar" and len(s.gaps) == 1
+
+
+def test_outputs_the_bulk_writer_does_not_take_are_written_step_by_step(simulated, tmp_path,
+                                                                       monkeypatch):  # fmt: skip
+    """An ASC output log: the steps' frames through python-can's writer, step by step."""
+    calls = _flushes(monkeypatch)
+    s = both(simulated("spike", ".blf"), tmp_path, fmt="asc")
+    assert s.path == "columnar" and not calls

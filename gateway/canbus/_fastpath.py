@@ -257,6 +257,93 @@ def array_unpacker(message: Message, names: Sequence[str]) -> ArrayUnpack | None
         return None
 
 
+#: a function (one (N,) array of raw integers per signal asked for) -> (N, length) uint8
+#: payloads
+ArrayPack = Callable[[Sequence[np.ndarray]], np.ndarray]
+
+
+def array_packer(
+    message: Message, names: Sequence[str], const: Mapping[str, int | float]
+) -> ArrayPack | None:
+    """The encode fast path for many frames of one message at once (the replay's outputs of
+    a chunk of steps): the raw values of the signals ``names`` (an array of N for each), the
+    other signals at their raw ``const``, packed into N payloads with numpy, from the same
+    :func:`signal_layout` as :func:`array_unpacker`: ``raw & mask`` (two's complement for a
+    negative raw) shifted into the payload read as one little- or big-endian integer.
+
+    Proven when it is built against ``Message.encode(scaling=False, strict=False)``, the
+    reference of the per-frame packers (:func:`compiled_packer`), on probe rows: every
+    signal at both ends of its bit width, alternating, one at a time, and random values.
+    None when not covered: longer than 8 bytes, a layout :func:`signal_layout` does not
+    take (multiplexed, a float), a signal in neither ``names`` nor ``const`` or in both,
+    or any difference. Scaling and clamping are the encoder's (raws arrive in range).
+    """
+    try:
+        every = [s.name for s in message.signals]
+        length = message.length
+        if (
+            length > 8
+            or len(set(names)) != len(names)
+            or set(names) & set(const)
+            or set(names) | set(const) != set(every)
+            or not names
+        ):
+            return None
+        layout = signal_layout(message, every)
+        if layout is None or any(b.length > 62 for b in layout):  # raws are int64
+            return None
+        bits = dict(zip(every, layout, strict=True))
+        base = {"le": 0, "be": 0}
+        for name, raw in const.items():
+            b = bits[name]
+            base[b.order] |= (int(raw) & b.mask) << b.shift
+        plan = [(bits[n].order == "be", np.uint64(bits[n].shift), np.uint64(bits[n].mask))
+                for n in names]  # fmt: skip
+        any_be = bool(base["be"]) or any(be for be, _, _ in plan)
+        c_le, c_be = np.uint64(base["le"]), np.uint64(base["be"])
+
+        def pack(raws: Sequence[np.ndarray]) -> np.ndarray:
+            n = len(raws[0])
+            le = np.full(n, c_le, np.uint64)
+            be = np.full(n, c_be, np.uint64) if any_be else le
+            for (is_be, shift, mask), r in zip(plan, raws, strict=True):
+                w = np.asarray(r, np.int64).view(np.uint64) & mask
+                if shift:
+                    w <<= shift
+                if is_be:
+                    be |= w
+                else:
+                    le |= w
+            out = le.astype("<u8").view(np.uint8).reshape(n, 8)[:, :length]
+            if any_be:
+                out = out | be.astype(">u8").view(np.uint8).reshape(n, 8)[:, 8 - length :]
+            return np.ascontiguousarray(out)
+
+        rng = np.random.default_rng(20240521)
+        lo = np.array([-bits[n].half for n in names], np.int64)
+        hi = np.array([bits[n].mask - bits[n].half for n in names], np.int64)
+        k = len(names)
+        at = np.arange(k)
+        rows = [lo, hi, np.where(at % 2 == 1, hi, lo), np.where(at % 2 == 0, hi, lo)]
+        for j in range(k):
+            rows += [np.where(at == j, hi, lo), np.where(at == j, lo, hi)]
+        rows += list(rng.integers(lo, hi, size=(32, k), endpoint=True))
+        table = np.array(rows, np.int64)
+        got = pack([table[:, j] for j in range(k)])
+        for i, row in enumerate(table.tolist()):
+            d: dict[str, int | float] = dict(zip(names, row, strict=True))
+            d.update(const)
+            try:
+                want = message.encode(d, scaling=False, strict=False)
+            except Exception:
+                return None  # cantools refuses a raw of the bit width: keep to it
+            if got[i].tobytes() != want:
+                return None
+        return pack
+    except Exception:  # cantools internals changed, or numpy refuses: the per-frame packer
+        return None
+
+
 def values_decoder(message: Message, names: Sequence[str]) -> tuple[Unpack, bool]:
     """The decoder of ``names`` in ``message`` frames: (function, whether it is the fast one).
 

@@ -164,22 +164,29 @@ class _ScalarColumn:
 
     def raw(self, x: np.ndarray) -> tuple[np.ndarray, int]:
         """Raw values of every variable (float array of whole numbers) and how many were
-        clamped or NaN (NaN is replaced by the variable's previous raw value)."""
+        clamped or NaN (NaN is replaced by the variable's previous raw value). ``x`` is one
+        step's (K,) or many steps' (N, K), in step order: a NaN takes the raw value of the
+        newest step before it, as step by step."""
         r = np.rint((x - self.offset) / self.scale)
         c = np.minimum(np.maximum(r, self.lo), self.hi)  # NaN stays NaN
         changed = c != r  # clamped, or NaN
         if not changed.any():
-            self.last = c
+            self.last = c if c.ndim == 1 else c[-1]
             return c, 0
-        nan = np.isnan(r)
+        r2, c2 = r.reshape(-1, r.shape[-1]), c.reshape(-1, r.shape[-1])
+        nan = np.isnan(r2)
         n_nan = 0
         if nan.any():
             n_nan = int(np.count_nonzero(nan & self.present))
-            r = np.where(nan, self.last, r)
-            c = np.minimum(np.maximum(r, self.lo), self.hi)
-        n = n_nan + int(np.count_nonzero((c != r) & self.present))
-        self.last = c
-        return c, n
+            # the newest step without NaN at or before each one (-1: none, the last raw)
+            rows = np.where(nan, -1, np.arange(r2.shape[0])[:, None])
+            np.maximum.accumulate(rows, axis=0, out=rows)
+            prev = np.where(rows >= 0, c2[np.maximum(rows, 0), np.arange(r2.shape[1])], self.last)
+            r2 = np.where(nan, prev, r2)
+            c2 = np.minimum(np.maximum(r2, self.lo), self.hi)
+        n = n_nan + int(np.count_nonzero((c2 != r2) & self.present))
+        self.last = c2[-1]
+        return c2.reshape(c.shape), n
 
 
 def packer(message: Message) -> _fastpath.Pack:
@@ -287,36 +294,77 @@ class OutputEncoder:
         self._matrix = np.zeros((_NCOLS, len(self.plans)), dtype=np.int64)
         #: the vectorised packer, None: the per-frame path (see VectorPacker)
         self.vector = VectorPacker.build(self.plans, _NCOLS)
+        #: the many-steps packers (encode_many), built when first needed
+        self._array_packers: list[_fastpath.ArrayPack | None] | None = None
         self.clamped = 0  # values clamped into their signal (or NaN replaced)
         self.counter = 0
+
+    def _fill(self, m: np.ndarray, out: Any, reset: np.ndarray) -> None:
+        """The output matrix ``m`` (columns x variables; steps first for many) of one step's
+        ``out`` or of many steps' (every field with the steps first), clamped and counted;
+        the rolling counter goes on by one a step."""
+        n = m.shape[-1]
+        steps = m.shape[0] if m.ndim == 3 else 1
+        x = np.concatenate([getattr(out, name) for name, _ in self._value_roles], axis=-1,
+                           dtype=float)  # fmt: skip
+        c, n1 = self._scalars.raw(x)
+        for k, (_name, j) in enumerate(self._value_roles):
+            m[..., j, :] = c[..., k * n : (k + 1) * n]
+        q = np.asarray(out.quality)
+        qc = np.minimum(np.maximum(q, 0), self._qhi)
+        self.clamped += n1 + int(np.count_nonzero(qc != q))
+        m[..., _COLUMNS["quality", None], :] = qc
+        for name, j in self._flags:
+            m[..., j, :] = getattr(out, name)
+        m[..., _COLUMNS["reset", None], :] = reset
+        if m.ndim == 3:
+            count = np.arange(self.counter, self.counter + steps)[:, None]
+            m[:, _COLUMNS["counter", None], :] = count % self._mod
+        else:
+            m[_COLUMNS["counter", None]] = self.counter % self._mod
+        self.counter += steps
+        for name, j in self._lane_flags:
+            m[..., j : j + 4, :] = np.swapaxes(getattr(out, name), -1, -2)
 
     def encode(self, out: Any, reset: np.ndarray) -> list[can.Message]:
         """One frame per variable, in config order."""
         m = self._matrix
-        n = m.shape[1]
-        x = np.concatenate([getattr(out, name) for name, _ in self._value_roles], dtype=float)
-        c, n1 = self._scalars.raw(x)
-        for k, (_name, j) in enumerate(self._value_roles):
-            m[j] = c[k * n : (k + 1) * n]
-        q = np.asarray(out.quality)
-        qc = np.minimum(np.maximum(q, 0), self._qhi)
-        self.clamped += n1 + int(np.count_nonzero(qc != q))
-        m[_COLUMNS["quality", None]] = qc
-        for name, j in self._flags:
-            m[j] = getattr(out, name)
-        m[_COLUMNS["reset", None]] = reset
-        m[_COLUMNS["counter", None]] = self.counter % self._mod
-        self.counter += 1
-        for name, j in self._lane_flags:
-            m[j : j + 4] = getattr(out, name).T
+        self._fill(m, out, reset)
         if self.vector is not None:
             return self.vector.frames(m)
         frames = []
         for p, row in zip(self.plans, m.T.tolist(), strict=True):
-            d = dict(zip(p.names, p.pick(row), strict=True))
-            d.update(p.const)
-            frames.append(make_frame(p.message, p.pack(d)))
+            frames.append(make_frame(p.message, self._pack_row(p, row)))
         return frames
+
+    def _pack_row(self, p: PackPlan, row: Sequence[int]) -> bytes:
+        """One payload of ``p``'s message from its column of the output matrix."""
+        d = dict(zip(p.names, p.pick(row), strict=True))
+        d.update(p.const)
+        return p.pack(d)
+
+    def encode_many(self, out: Any, reset: np.ndarray) -> list[np.ndarray]:
+        """The payloads of N steps at once (the columnar replay's chunk): ``out`` has every
+        :class:`VoterOutput` field with the steps first ((N, V), (N, V, 4)), ``reset`` is
+        (N, V); one (N, length) uint8 array per variable, in config order. The same
+        bytes, clamp counts and rolling counter as :meth:`encode` step by step: the
+        raw values through the same :meth:`_fill`, each message packed by its
+        :func:`gateway.canbus._fastpath.array_packer` or, where there is none, row by
+        row by its per-frame packer."""
+        steps = len(reset)
+        m = np.zeros((steps, _NCOLS, len(self.plans)), dtype=np.int64)
+        self._fill(m, out, reset)
+        if self._array_packers is None:
+            self._array_packers = [_fastpath.array_packer(p.message, p.names, p.const)
+                                   for p in self.plans]  # fmt: skip
+        payloads = []
+        for v, (p, fast) in enumerate(zip(self.plans, self._array_packers, strict=True)):
+            if fast is not None:
+                payloads.append(fast([m[:, j, v] for j in p.cols]))
+                continue
+            rows = [self._pack_row(p, row) for row in m[:, :, v].tolist()]
+            payloads.append(np.frombuffer(b"".join(rows), np.uint8).reshape(steps, -1))
+        return payloads
 
 
 class StatusEncoder:
@@ -342,6 +390,8 @@ class StatusEncoder:
             used.add(sig.name)
         self.const = constant_fill(self.message, used)
         self._pack = packer(self.message)
+        self._array: _fastpath.ArrayPack | None = None  # encode_many's, once built
+        self._array_built = False
 
     def encode(self, values: Mapping[str, int]) -> can.Message:
         d = dict(self.const)
@@ -349,6 +399,26 @@ class StatusEncoder:
             x = int(values.get(role, 0))
             d[name] = lo + (x - lo) % (hi - lo + 1) if wraps else min(max(x, lo), hi)
         return make_frame(self.message, self._pack(d))
+
+    def encode_many(self, values: Sequence[Mapping[str, int]]) -> np.ndarray:
+        """The payloads of many status frames at once, (N, length) uint8: the same bytes as
+        :meth:`encode` of each (the values wrapped or saturated with numpy, packed by the
+        message's :func:`gateway.canbus._fastpath.array_packer`, else one by one)."""
+        if not self._array_built:
+            names = [f[1] for f in self.fields]
+            self._array = _fastpath.array_packer(self.message, names, self.const)
+            self._array_built = True
+        fast = self._array
+        if not values:
+            return np.zeros((0, self.message.length), np.uint8)
+        if fast is None or not self.fields:
+            rows = [bytes(self.encode(v).data) for v in values]
+            return np.frombuffer(b"".join(rows), np.uint8).reshape(len(values), -1)
+        raws = []
+        for role, _name, lo, hi, wraps in self.fields:
+            x = np.array([int(v.get(role, 0)) for v in values], np.int64)
+            raws.append(lo + (x - lo) % (hi - lo + 1) if wraps else np.clip(x, lo, hi))
+        return fast(raws)
 
 
 class E2EStatusEncoder:

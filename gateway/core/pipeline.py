@@ -144,6 +144,10 @@ class Pipeline(SampleTable):
         self.silent_s = max(s.timeout_s for v in config.variables for s in v.sensors)
         self._faults = FaultDiff(self.names)
         self._last_output: Any = None
+        #: True: :meth:`step` leaves its frames to the caller, who encodes the outputs of many
+        #: steps at once with :meth:`encode_many` (the columnar replay; never with E2E
+        #: protected outputs, which :meth:`can_encode_later` refuses)
+        self.encode_later = False
         #: the inputs the newest :meth:`step` voted
         self.last_inputs: BankInputs | None = None
 
@@ -325,10 +329,13 @@ class Pipeline(SampleTable):
         values, valid, reset = inputs
         out = self.bank.step(values, valid, reset)
         st = self.stats
-        before = self._outputs.clamped
-        frames = self._outputs.encode(out, reset)
-        st.out_of_range_encode += self._outputs.clamped - before
-        if self._protectors:
+        if self.encode_later:  # the caller encodes them, many steps at once (encode_many)
+            frames: list[can.Message] = []
+        else:
+            before = self._outputs.clamped
+            frames = self._outputs.encode(out, reset)
+            st.out_of_range_encode += self._outputs.clamped - before
+        if self._protectors and frames:
             for f in frames:
                 tx = self._protectors.get(f.arbitration_id)
                 if tx is not None:
@@ -341,6 +348,34 @@ class Pipeline(SampleTable):
         self._reset_decisions = []
         self._last_output = out
         return StepResult(out, frames, events, reset)
+
+    def can_encode_later(self) -> str | None:
+        """Why the outputs cannot be encoded many steps at once (None: they can): E2E
+        protected outputs (a CRC and counter per frame) or an E2E status frame."""
+        if self._protectors:
+            return "E2E-protected outputs"
+        if self._e2e_status is not None:
+            return "an E2E status frame"
+        return None
+
+    def encode_many(self, out: Any, reset: np.ndarray) -> list[np.ndarray]:
+        """The output payloads of the steps :meth:`step` left to the caller (``out``: their
+        outputs' fields with the steps first, ``reset`` (N, V)), counted as :meth:`step`
+        counts them; one (N, length) uint8 array per variable (config order)."""
+        before = self._outputs.clamped
+        payloads = self._outputs.encode_many(out, reset)
+        self.stats.out_of_range_encode += self._outputs.clamped - before
+        return payloads
+
+    @property
+    def output_messages(self) -> list[Any]:
+        """The DBC message of each variable's output frame (config order)."""
+        return [p.message for p in self._outputs.plans]
+
+    @property
+    def status_encoders(self) -> list[codec.StatusEncoder]:
+        """The heartbeat's and the health frame's encoders (those the config names)."""
+        return list(self._status)
 
     def e2e_report(self) -> dict[str, dict[int, dict[str, int]]]:
         """Counts per variable, lane (1..4) and reason of the E2E-protected inputs."""
@@ -373,12 +408,18 @@ class Pipeline(SampleTable):
     def status_frames(self, counters: Mapping[str, int] | None = None) -> list[can.Message]:
         """The status frames, from one set of values: the heartbeat, then the health frame
         (those the config names; none when it names no status message)."""
+        values = self.status_sent(counters)
+        return [] if values is None else [enc.encode(values) for enc in self._status]
+
+    def status_sent(self, counters: Mapping[str, int] | None = None) -> dict[str, int] | None:
+        """The values of the status frames sent now (None: the config names no status
+        message), as :meth:`status_frames` takes them: their sending ends the bus-off held
+        for them. The columnar replay encodes them later, many at once."""
         if not self._status:
-            return []
+            return None
         values = self.status_values(counters)
-        frames = [enc.encode(values) for enc in self._status]
         self._bus_off_seen = False
-        return frames
+        return values
 
     def status_frame(self, counters: Mapping[str, int] | None = None) -> can.Message | None:
         """The status/heartbeat frame alone (None when the config names no status message);

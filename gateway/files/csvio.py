@@ -319,6 +319,91 @@ class RowFormatter:
                 cells.append([text[v * w : (v + 1) * w] for v in range(lanes)])
         return [",".join(parts) + "\n" for parts in zip(*cells)]
 
+    def rows_many(
+        self, t: Sequence[float], o: Any, tails: Sequence[Sequence[str]] | None = None
+    ) -> list[str]:
+        """The lines of many steps at once, one text per lane (its rows in step order): the
+        text :meth:`rows` gives step by step. ``t``: the steps' times; ``o``: every
+        :class:`VoterOutput` field with the steps first ((N, lanes) or (N, lanes, 4));
+        ``tails``: per lane, what ends each row instead of the newline (a replay's input
+        cells, :meth:`InputFormatter.cells_many`).
+        Runs of fixed-width cells (bits, and a quality of one digit) are made as one
+        block of text with numpy; the numbers are Python's ``repr``, as in :meth:`rows`."""
+        n, lanes = np.shape(o.quality)
+        if not n:
+            return [""] * lanes
+        columns: list[list[list[str]] | np.ndarray] = [[[repr(float(x)) for x in t]] * lanes]
+        blocks: list[np.ndarray] = []  # the fixed-width cells since the last number
+
+        def close() -> None:
+            if blocks:
+                joined = blocks[0] if len(blocks) == 1 else _join_blocks(blocks)
+                columns.append(joined)
+                blocks.clear()
+
+        before: tuple[np.ndarray, list[list[str]]] | None = None  # the last numbers' column
+        for kind, names in self.plan:
+            if kind == VALUE:
+                close()
+                a = np.asarray(getattr(o, names[0]), float)
+                text = _reprs(a, before)
+                columns.append(text)
+                before = (a, text)
+            elif kind == QUALITY:
+                q = np.asarray(getattr(o, names[0]), np.int64)
+                if q.size and (q.min() < 0 or q.max() > 9):
+                    close()
+                    columns.append([list(map(str, column)) for column in q.T.tolist()])
+                else:
+                    blocks.append((np.swapaxes(q, 0, 1) + ord("0")).astype(np.uint8)[..., None])
+            else:
+                bits = np.concatenate(
+                    [np.asarray(getattr(o, m), dtype=bool).reshape(n, lanes, -1) for m in names],
+                    axis=2,
+                )
+                buf = np.full((lanes, n, 2 * bits.shape[2] - 1), ord(","), dtype=np.uint8)
+                buf[:, :, 0::2] = np.swapaxes(bits, 0, 1).view(np.uint8) + ord("0")
+                blocks.append(buf)
+        close()
+        texts = []
+        for v in range(lanes):
+            cells = []
+            for c in columns:
+                if isinstance(c, np.ndarray):
+                    w = c.shape[2]
+                    text = c[v].tobytes().decode("ascii")
+                    cells.append([text[k * w : (k + 1) * w] for k in range(n)])
+                else:
+                    cells.append(c[v])
+            if tails is None:
+                texts.append("\n".join(map(",".join, zip(*cells))) + "\n")
+            else:
+                texts.append("".join(map(str.__add__, map(",".join, zip(*cells)), tails[v])))
+        return texts
+
+
+def _reprs(a: np.ndarray, before: tuple[np.ndarray, list[list[str]]] | None) -> list[list[str]]:
+    """``repr`` of every number of ``a`` (N, lanes), per lane; a lane whose numbers are those
+    of the column ``before`` (the faded value is the voted one but in a fading transition),
+    the same in every bit, takes that column's texts (``repr`` is most of a row's cost)."""
+    texts: list[list[str]] = []
+    same = [False] * a.shape[1]
+    if before is not None:
+        b, texts = before
+        same = ((a == b) & (np.signbit(a) == np.signbit(b))).all(axis=0).tolist()
+    return [texts[v] if same[v] else list(map(repr, column))
+            for v, column in enumerate(a.T.tolist())]  # fmt: skip
+
+
+def _join_blocks(blocks: Sequence[np.ndarray]) -> np.ndarray:
+    """Fixed-width cells side by side, a comma between each two: (lanes, N, width)."""
+    lanes, n = blocks[0].shape[:2]
+    comma = np.full((lanes, n, 1), ord(","), np.uint8)
+    parts: list[np.ndarray] = []
+    for b in blocks:
+        parts += [comma, b] if parts else [b]
+    return np.concatenate(parts, axis=2)
+
 
 class InputFormatter:
     """The input cells of a replay's CSV rows (``,s1..s4,v1..v4,reset`` and the newline),
@@ -346,4 +431,26 @@ class InputFormatter:
                 + ("," + _BIT[bool(reset[v])])
                 + "\n"
             )
+        return out
+
+    def cells_many(
+        self, values: np.ndarray, valid: np.ndarray, reset: np.ndarray
+    ) -> list[list[str]]:
+        """The cells of many steps at once, per variable one text per step, as :meth:`cells`
+        gives them step by step: ``values``, ``valid`` (N, V, 4) and ``reset`` (N, V) of
+        the steps' :class:`gateway.core.pipeline.BankInputs` (the bits made with numpy)."""
+        n, lanes = reset.shape
+        bits = np.concatenate([np.asarray(valid, bool), np.asarray(reset, bool)[..., None]],
+                              axis=2)  # fmt: skip
+        buf = np.full((lanes, n, 11), ord(","), dtype=np.uint8)
+        buf[:, :, 1:10:2] = np.swapaxes(bits, 0, 1).view(np.uint8) + ord("0")
+        buf[:, :, 10] = ord("\n")
+        out = []
+        for v, ds in enumerate(self.decimals):
+            columns = np.asarray(values[:, v, :], float).T.tolist()
+            texts = [list(map(repr, xs)) if d is None else [repr(round(x, d)) for x in xs]
+                     for xs, d in zip(columns, ds, strict=True)]  # fmt: skip
+            tail = buf[v].tobytes().decode("ascii")
+            ends = [tail[k * 11 : (k + 1) * 11] for k in range(n)]
+            out.append(["," + ",".join(c) + e for *c, e in zip(*texts, ends)])
         return out

@@ -311,6 +311,13 @@ def replay(
             seen = pipeline.last_inputs
             for f, line, tail in zip(csvs, rows.rows(rel, o), inputs_of.cells(seen), strict=True):
                 f.write(line[:-1] + tail)
+            each_step(step)
+
+        def each_step(step: Any) -> None:
+            """What a step writes besides its frames and CSV rows, at the step."""
+            t = step.t
+            result = step.result
+            rel = round(t - origin, 9)
             if result.events:
                 summary.events += len(result.events)
                 events_f.write("".join(_event_line(e, rel, t) for e in result.events))
@@ -337,6 +344,7 @@ def replay(
         carry = opts.carry_state
         # -- the columnar path (gateway/tools/replay_columnar.py), when it takes this replay
         columnar_run = _columnar(gateway, logs, columnar, summary)
+        finish: Any = None
         if columnar_run is not None:
 
             def begin(t0: float) -> Any:
@@ -344,11 +352,13 @@ def replay(
                 stepper = Stepper(pipeline, settings, t0 - period / 2, resets=schedule)
                 return stepper
 
-            n = columnar_run(
+            from gateway.tools.replay_columnar import StepOutputs
+
+            n, on_step, finish = columnar_run(
                 gateway, logs, begin, on_step, on_gap, writer,
                 counts=(per_id, own_seen, lanes_of, out_channel),
                 known=known, own=own, keep_own=keep_own, max_gap=max_gap, carry=carry,
-                progress=bar.to,
+                progress=bar.to, later=StepOutputs(csvs, rows, inputs_of, origin, each_step),
             )  # fmt: skip
         for msg, t in logs if columnar_run is None else ():
             key = msg.arbitration_id | 0x80000000 if msg.is_extended_id else msg.arbitration_id
@@ -387,6 +397,8 @@ def replay(
             )
         for step in stepper.advance_to(stepper.deadline):  # the last frame's slot
             on_step(step)
+        if finish is not None:
+            finish()  # the columnar path's outputs not yet written
         bar.to(logs.size)
         bar.close()
         summary.frames_in = n
