@@ -464,3 +464,20 @@ def test_outputs_the_bulk_writer_does_not_take_are_written_step_by_step(simulate
     calls = _flushes(monkeypatch)
     s = both(simulated("spike", ".blf"), tmp_path, fmt="asc")
     assert s.path == "columnar" and not calls
+
+
+@pytest.mark.parametrize("fmt", ["log", "blf", "asc"])
+def test_steps_before_the_first_known_frame_send_on_no_channel(tmp_path, fmt):
+    """Foreign frames on another channel for 0.2 s before the first sensor frame: the steps
+    before it have no channel for their frames (the writer's default), as frame by frame."""
+    log = random_log(tmp_path / "a.log", 7, 0.0, 0.0, 0.0, 2.0)
+    frames = list(can.LogReader(str(log)))
+    t0 = frames[0].timestamp
+    foreign = [can.Message(timestamp=t0 - 0.2 + k * 0.01, arbitration_id=0x7AA, data=b"\1",
+                           channel=1) for k in range(20)]  # fmt: skip
+    late = tmp_path / "late.log"
+    with can.Logger(str(late)) as w:
+        for m in foreign + frames:
+            w.on_message_received(m)
+    s = both(late, tmp_path, fmt=fmt)
+    assert s.path == "columnar"
