@@ -35,6 +35,8 @@ from __future__ import annotations
 
 import contextlib
 import math
+import operator
+import re
 import zlib
 from collections import Counter
 from collections.abc import Generator, Iterable, Iterator, Sequence
@@ -42,6 +44,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
+import can.io.asc as _pc_asc
 import numpy as np
 
 from gateway.errors import InputError
@@ -561,10 +564,263 @@ def _text_frames(
     )  # fmt: skip
 
 
+# -- ASC ----------------------------------------------------------------------------------
+
+#: hex digit and decimal digit values of a byte (255: not one)
+_HEX = np.full(256, 255, np.uint8)
+_HEX[np.frombuffer(b"0123456789abcdef", np.uint8)] = np.arange(16)
+_HEX[np.frombuffer(b"ABCDEF", np.uint8)] = np.arange(10, 16)
+_DIG = np.full(256, 255, np.uint8)
+_DIG[48:58] = np.arange(10)
+#: layouts (token positions) tried in a chunk's lines of one length before the rest go
+#: through python-can's line code
+_LAYOUTS = 16
+#: python-can's "Start of measurement" test (ASCReader.__iter__), verbatim
+_ASC_START = re.compile(r"^\d+\.\d+\s+Start of measurement")
+#: characters of text a chunk (``readlines`` hint): about CHUNK lines of CANoe's width
+_ASC_HINT = CHUNK * 64
+_DLC_LEN = np.array(can.util.CAN_FD_DLC, np.int16)
+
+
+def _asc(text: Any, relative: bool = False) -> Iterator[Frames]:
+    """ASC text as python-can's ``ASCReader(relative_timestamp=relative)`` reads it, in
+    chunks: its header code, then the common frame lines parsed a chunk at a time and any
+    other line by python-can's own line code. A line that code raises on ends the bulk read
+    after the frames before it (:class:`_Unparsed`: python-can reads on from there)."""
+    reader = can.ASCReader(text, relative_timestamp=relative)
+    reader._extract_header()
+    hexa = reader._converted_base == 16
+    while True:
+        lines = text.readlines(_ASC_HINT)
+        if not lines:
+            return
+        yield from _asc_chunk(reader, lines, hexa)
+
+
+def _asc_line(reader: can.ASCReader, line: str) -> can.Message | None:
+    """One line as ``ASCReader.__iter__``'s loop takes it (its code, in its order): the
+    frame, or None (a trigger block sets ``reader.start_time``; other lines are skipped)."""
+    line = line.strip()
+    if trigger := _pc_asc.ASC_TRIGGER_REGEX.match(line):
+        reader.start_time = (
+            0.0
+            if reader.relative_timestamp
+            else reader._datetime_to_timestamp(trigger.group("datetime_string"))
+        )
+        return None
+    if _ASC_START.match(line) or not _pc_asc.ASC_MESSAGE_REGEX.match(line):
+        return None
+    kwargs: dict[str, Any] = {}
+    try:
+        stamp, channel, rest = line.split(None, 2)
+        kwargs["timestamp"] = float(stamp) + reader.start_time
+        if channel == "CANFD":
+            kwargs["is_fd"] = True
+        elif channel.isdigit():
+            kwargs["channel"] = int(channel) - 1
+        else:
+            return None
+    except ValueError:
+        return None
+    if "is_fd" in kwargs:
+        return reader._process_fd_can_frame(rest, kwargs)
+    return reader._process_classic_can_frame(rest, kwargs)
+
+
+def _pick(col: Sequence[str], index: np.ndarray) -> Sequence[str]:
+    if index.size == len(col):
+        return col
+    if index.size == 1:
+        return (col[int(index[0])],)
+    return operator.itemgetter(*index.tolist())(col) if index.size else ()
+
+
+def _asc_chunk(reader: can.ASCReader, lines: list[str], hexa: bool) -> Iterator[Frames]:
+    n = len(lines)
+    matched = np.zeros(n, bool)
+    fast_parts: list[Frames] = []
+    fast_at: list[np.ndarray] = []
+    if hexa:
+        for rows, frames in _asc_fixed(lines):
+            matched[rows] = True
+            fast_parts.append(frames)
+            fast_at.append(rows)
+    fast = concat(fast_parts) if fast_parts else None
+    fast_line = np.concatenate(fast_at) if fast_at else np.zeros(0, np.int64)
+    # the other lines in file order, by python-can's code; the trigger blocks' start times
+    start0 = reader.start_time
+    changed: list[int] = []
+    starts: list[float] = []
+    msgs: list[can.Message] = []
+    slow_line: list[int] = []
+    parts: list[Frames] = []
+    at: list[np.ndarray] = []
+    bad = -1
+    try:
+        for i in np.flatnonzero(~matched).tolist():
+            bad = i
+            before = reader.start_time
+            msg = _asc_line(reader, lines[i])
+            if msg is not None:
+                msgs.append(msg)
+                slow_line.append(i)
+            elif reader.start_time != before:
+                changed.append(i)
+                starts.append(reader.start_time)
+    except Exception:
+        if fast is not None:
+            keep = fast_line < bad
+            parts.append(_with_start(fast.take(keep), fast_line[keep], start0, changed, starts))
+            at.append(fast_line[keep])
+        if msgs:
+            parts.append(Frames.from_messages(msgs))
+            at.append(np.array(slow_line, np.int64))
+        if parts:
+            yield _in_line_order(parts, at)
+        raise _Unparsed from None
+    if fast is not None and len(fast):
+        parts.append(_with_start(fast, fast_line, start0, changed, starts))
+        at.append(fast_line)
+    if msgs:
+        parts.append(Frames.from_messages(msgs))
+        at.append(np.array(slow_line, np.int64))
+    if parts:
+        yield _in_line_order(parts, at)
+
+
+def _asc_fixed(lines: list[str]) -> Iterator[tuple[np.ndarray, Frames]]:
+    """The classic data frame lines (hex base), parsed as byte matrices: the lines of one
+    length whose spaces fall at the same places share their tokens' columns, so each field
+    is a column slice checked and converted for all of them at once. Yields (line numbers
+    in the chunk, frames without the start time); lines not taken are left out."""
+    n = len(lines)
+    lens = np.fromiter(map(len, lines), np.int64, n)
+    order = np.argsort(lens, kind="stable")
+    cuts = np.flatnonzero(np.diff(lens[order])) + 1
+    for idx in np.split(order, cuts):
+        width = int(lens[idx[0]])
+        if width < 12:  # "0.0 1 1 Rx d 0" is 14: no frame line this short
+            continue
+        group = _pick(lines, idx)
+        raw = "".join(group).encode("utf-8", "replace")
+        if len(raw) != width * idx.size:  # some are not ASCII: python-can's code for those
+            ascii_ = np.fromiter(map(str.isascii, group), bool, idx.size)
+            idx = idx[ascii_]
+            if not idx.size:
+                continue
+            raw = "".join(_pick(lines, idx)).encode()
+        mat = np.frombuffer(raw, np.uint8).reshape(idx.size, width)
+        space = (mat == 32) | (mat == 10)
+        todo = np.arange(idx.size)
+        for _ in range(_LAYOUTS):
+            if not todo.size:
+                break
+            layout = space[todo[0]]
+            same = (space[todo] == layout).all(axis=1)
+            rows, todo = todo[same], todo[~same]
+            edge = np.diff(np.concatenate(([0], (~layout).view(np.int8), [0])))
+            begins, ends = np.flatnonzero(edge == 1).tolist(), np.flatnonzero(edge == -1).tolist()
+            spans = list(zip(begins, ends, strict=True))
+            got = _asc_layout(mat[rows], spans)
+            if got is not None:
+                frames, ok = got
+                if len(frames):
+                    yield idx[rows[ok]], frames
+
+
+def _asc_layout(mat: np.ndarray, spans: list[tuple[int, int]]) -> tuple[Frames, np.ndarray] | None:
+    """Lines sharing token columns ``spans`` read as python-can reads a classic data frame
+    line (time, channel, id[x], Rx|Tx, d, DLC, data bytes): the frames of the rows that
+    are one exactly, and which rows those are; None if the layout is not that line's."""
+    if len(spans) < 6:
+        return None
+    (s0, e0), (s1, e1), (s2, e2), (s3, e3), (s4, e4), (s5, e5) = spans[:6]
+    if e3 - s3 != 2 or e4 - s4 != 1 or e5 - s5 != 1 or not 1 <= e2 - s2 <= 9 or e1 - s1 > 9:
+        return None
+    first = mat[0, s0:e0].tobytes()
+    dot = first.find(b".")
+    digits = e0 - s0 - 1
+    if dot < 1 or dot == digits or digits > 15:  # M < 10**15 < 2**53: M / 10**k is exact
+        return None
+    k = mat.shape[0]
+    # time: float(text) is the correctly rounded M / 10**k, as is this division
+    stamp = mat[:, s0:e0]
+    dig = _DIG[np.delete(stamp, dot, axis=1)]
+    ok = (dig != 255).all(axis=1) & (stamp[:, dot] == 46)
+    mant = dig.astype(np.int64) @ (10 ** np.arange(digits - 1, -1, -1, dtype=np.int64))
+    t = mant.astype(np.float64) / float(10 ** (digits - dot))
+    # channel
+    cd = _DIG[mat[:, s1:e1]]
+    ok &= (cd != 255).all(axis=1)
+    chan = cd.astype(np.int64) @ (10 ** np.arange(e1 - s1 - 1, -1, -1, dtype=np.int64))
+    # id, "x" for extended
+    w = e2 - s2
+    hv = _HEX[mat[:, s2:e2]]
+    last = mat[:, e2 - 1]
+    ext = (last == 120) | (last == 88)
+    valid = hv != 255
+    ok &= np.where(ext, (w >= 2) & valid[:, :-1].all(axis=1), valid.all(axis=1) & (w <= 8))
+    ident = np.zeros(k, np.uint64)
+    for j in range(w):
+        digit = hv[:, j].astype(np.uint64)
+        shifted = (ident << np.uint64(4)) | digit
+        ident = np.where(ext, ident, shifted) if j == w - 1 else shifted
+    # direction, "d", DLC
+    c0 = mat[:, s3]
+    ok &= ((c0 == 82) | (c0 == 84)) & (mat[:, s3 + 1] == 120) & (mat[:, s4] == 100)
+    code = _HEX[mat[:, s5]]
+    ok &= code != 255
+    dlc = _DLC_LEN[np.minimum(code, 15)]
+    # data: python-can takes the first min(8, DLC) tokens after the DLC, int(token, 16) each
+    data_spans = spans[6:]
+    usable = 0
+    while usable < min(8, len(data_spans)) and data_spans[usable][1] - data_spans[usable][0] <= 2:
+        usable += 1
+    take = np.minimum(np.minimum(dlc, 8), len(data_spans))
+    ok &= take <= usable
+    data = np.zeros((k, 8), np.uint8)
+    for j in range(usable):
+        s, e = data_spans[j]
+        use = take > j
+        v = _HEX[mat[:, s:e]].astype(np.int16)
+        ok &= ~use | (v != 255).all(axis=1)
+        byte = v[:, 0] if e - s == 1 else v[:, 0] * 16 + v[:, 1]
+        data[:, j] = np.where(use, byte, 0).astype(np.uint8)
+    if not ok.all():
+        t, chan, ident, ext = t[ok], chan[ok], ident[ok], ext[ok]
+        c0, dlc, take, data = c0[ok], dlc[ok], take[ok], data[ok]
+    channel, channels = _channels_of(chan, 1)
+    flags = (ext * EXT + (c0 == 82) * RX).astype(np.uint8)
+    frames = Frames(
+        t, ident.astype(np.uint32), flags, dlc.astype(np.int16), take.astype(np.int16), data,
+        channel, channels,
+    )  # fmt: skip
+    return frames, ok
+
+
+def _with_start(
+    f: Frames, line: np.ndarray, start0: float, changed: list[int], starts: list[float]
+) -> Frames:
+    """Times of the fast lines plus the start time in force on their line (python-can's
+    ``float(stamp) + start_time``)."""
+    if not changed:
+        f.t = f.t + start0
+    else:
+        values = np.array([start0, *starts])
+        f.t = f.t + values[np.searchsorted(np.array(changed), line, side="right")]
+    return f
+
+
+def _in_line_order(parts: list[Frames], at: list[np.ndarray]) -> Frames:
+    if len(parts) == 1:
+        return parts[0]
+    return concat(parts).take(np.argsort(np.concatenate(at), kind="stable"))
+
+
 # -- the file, by whichever reader --------------------------------------------------------
 
 #: formats with a bulk reader
-BULK_FORMATS = frozenset({"blf", "log"})
+BULK_FORMATS = frozenset({"blf", "log", "asc"})
 
 
 class BulkSource(LogSource):
@@ -596,11 +852,21 @@ class BulkSource(LogSource):
                 reader, lines, _ = _open(self.path, fmt)
                 self._text = lines
                 self._told = _byte_counter(reader)
-                it = _candump(lines, self._fixes)  # type: ignore[arg-type]
+                it = (
+                    _candump(lines, self._fixes)  # type: ignore[arg-type]
+                    if fmt == "log"
+                    else _asc(lines)
+                )
             self.reader = "bulk"
-            for chunk in it:
-                delivered += len(chunk)
-                yield chunk
+            # python-can's line code (ASC's other lines) may warn of a line it skips
+            with _capture_skips() as skipped:
+                try:
+                    for chunk in it:
+                        delivered += len(chunk)
+                        yield chunk
+                finally:
+                    self._skips = skipped.count
+                    self._skip_first = skipped.first
         except InputError:
             raise
         except Exception as exc:  # a line or object it does not take: python-can from here
