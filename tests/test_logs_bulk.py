@@ -13,10 +13,13 @@ import random
 import can
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from kit import ROOT
 
 from gateway.errors import InputError
 from gateway.files.logs import LogSource, log_format
+from gateway.files.logs import bulk as bulk_mod
 from gateway.files.logs.bulk import BulkSource, Frames
 from gateway.files.logs.read import _open
 
@@ -249,3 +252,252 @@ def test_nan_times_and_bus_error_lines_as_the_per_frame_source(tmp_path, monkeyp
     assert src.report.no_time == 2 and src.report.first_no_time == f"{path}:12"
     for ch in ("can0", "can1"):
         compare_sources(path, channel=ch)
+
+
+# -- ASC ----------------------------------------------------------------------------------
+
+HEAD = "date Mon Jan 09 10:11:12.123 2023\nbase hex  timestamps absolute\ninternal events logged\n"
+TRIGGER = "Begin Triggerblock Mon Jan 09 10:11:12.123 2023\n"
+
+
+def _text(path):
+    if path.name.endswith(".gz"):
+        return gzip.open(path, "rt", encoding="utf-8", errors="replace", newline=None)
+    return open(path, encoding="utf-8", errors="replace", newline=None)
+
+
+def asc_bulk_relative(path):
+    """The bulk ASC parse in python-can's default mode (times from 0, as can.LogReader)."""
+    out = []
+    with _text(path) as f:
+        try:
+            for chunk in bulk_mod._asc(f, relative=True):
+                out.extend(fields(m) for m in chunk.messages())
+        except bulk_mod._Unparsed:
+            return out, "unparsed"
+    return out, None
+
+
+def asc_reference_relative(path):
+    """python-can's own reader with its defaults: can.LogReader where it opens the file
+    (plain ASCII), else ASCReader on the text as quadvote decodes it."""
+    plain = not path.name.endswith(".gz") and path.read_bytes().isascii()
+    out = []
+    with _text(path) as f:
+        reader = can.LogReader(str(path)) if plain else can.ASCReader(f)
+        try:
+            for m in reader:
+                out.append(fields(m))
+        except Exception:
+            return out, "raises"
+        finally:
+            reader.stop()
+    return out, None
+
+
+def check_asc(path, *, bulk_reader="bulk"):
+    """Bulk == python-can on ``path``, absolute (quadvote's) and relative (can.LogReader's)
+    times, the source policies and report too; returns the frames."""
+    got_rel, err_rel = asc_bulk_relative(path)
+    want_rel, err_want = asc_reference_relative(path)
+    assert (err_rel is None) == (err_want is None)
+    if err_want is None:
+        assert got_rel == want_rel
+    else:  # the bulk parse stops at the line python-can raises on, with the frames before
+        assert got_rel == want_rel[: len(got_rel)]
+    want = reference(path)
+    if want is not None:
+        got, reader = bulk(path)
+        assert got == want
+        if bulk_reader is not None:
+            assert reader == bulk_reader, reader
+    compare_sources(path)
+    return want
+
+
+@pytest.mark.parametrize(
+    "path", [p for p in repo_logs() if log_format(p) == "asc"], ids=lambda p: p.name
+)
+def test_every_repository_asc_against_can_logreader(path):
+    assert check_asc(path)
+
+
+def test_generated_asc_in_small_chunks(tmp_path, monkeypatch):
+    """ASCWriter's mixed log read a few lines a chunk: every chunk boundary, and in one
+    chunk the classic lines of many layouts beside the FD, error and remote ones."""
+    path = tmp_path / "mixed.asc"
+    with can.ASCWriter(str(path)) as w:
+        for m in mixed_frames(1500, seed=19):
+            w.on_message_received(m)
+    assert len(check_asc(path)) == 1500
+    for hint in (1, 100, 1000):
+        monkeypatch.setattr(bulk_mod, "_ASC_HINT", hint)
+        assert len(check_asc(path)) == 1500
+
+
+CLASSIC = [
+    "   0.001000 1  123             Rx   d 8 01 02 03 04 05 06 07 08\n",
+    "   0.002000 2  18EBFF00x       Tx   d 8 FF 00 0C FE 00 00 00 00  Length = 239910 "
+    "BitCount = 124 ID = 1784\n",
+    "   0.003000 1  7FF             Rx   d 0 \n",
+    "   0.004000 3  1x              Rx   d 2 AA BB\n",
+]
+VARIANTS = {
+    "canoe classic": HEAD + TRIGGER + "   0.000000 Start of measurement\n" + "".join(CLASSIC)
+    + "End TriggerBlock\n",
+    "dec base": "date Mon Jan 09 10:11:12.123 2023\nbase dec  timestamps absolute\n"
+    "internal events logged\n" + TRIGGER
+    + "   0.001000 1  291             Rx   d 8 1 2 3 4 5 6 7 255\n"
+    "   0.002000 2  419430400x      Tx   d 3 10 20 30\n"
+    "   0.003000 1  100             Rx   r 8\n"
+    "   0.004000 CANFD   1 Rx        300                                   1 0 9 12 1 2 3 4 5 "
+    "6 7 8 9 10 11 12 0 0 0 0 0 0 0 0\n"
+    "   0.005000 1  ErrorFrame\n",
+    "relative timestamps": HEAD.replace("absolute", "relative") + TRIGGER + "".join(CLASSIC),
+    "no date": "base hex  timestamps absolute\ninternal events logged\n" + "".join(CLASSIC),
+    "no events line": "date Mon Jan 09 10:11:12.123 2023\nbase hex  timestamps absolute\n"
+    + "".join(CLASSIC),  # python-can takes the first frame line for the header's end
+    "fd": HEAD + TRIGGER
+    + "   0.001000 CANFD   1 Rx        123                                   1 0 f 64 "
+    + " ".join(f"{k:02X}" for k in range(64)) + "        0    0     1000        0        0"
+    "        0        0        0\n"
+    "   0.002000 CANFD   2 Tx   1FFFFFFFx  Some_Name                       0 1 9 12 "
+    "01 02 03 04 05 06 07 08 09 0A 0B 0C   102203  133   303000 e0006659 46500250 4b140250 "
+    "20011736 2001040d\n"
+    "   0.003000 CANFD   1 Rx        300                                   0 0 8  0 0 0 0 0 0 0"
+    "\n"  # FD remote: data length 0
+    "   0.004000 CANFD   1 Rx        301                                   1 1 9  8 01 02 03 04"
+    " 05 06 07 08 0 0 0 0 0 0\n"  # DLC 9 against 8 bytes: python-can warns
+    "   0.005000 CANFD   3 Tx ErrorFrame Not Acknowledge error, dominant error flag fffe c7 "
+    "31ca Arb. 556 44 0 0 f 64\n" + "".join(CLASSIC),
+    "error remote extended channels": HEAD + TRIGGER
+    + "   0.001000 1  ErrorFrame\n   0.001500 2 ErrorFrame ECC: 10100010\n"
+    "   0.002000 3  100             Tx   r\n   0.002500 4  200x            Rx   r 8\n"
+    "   0.003000 12  1ABCDEF0x      Rx   d 4 01 02 03 04\n"
+    "   0.004000 255  7             Tx   d 1 FF\n" + "".join(CLASSIC),
+    "odd whitespace": HEAD + TRIGGER
+    + "\t0.001000\t1\t123\tRx\td\t8\t01\t02\t03\t04\t05\t06\t07\t08\n"
+    "0.002000 1 124 Rx d 3 a b c\n"  # single-digit, lower-case bytes
+    "      0.003000   1     125       Tx     d   2   0a   0B      \n"
+    "   0.004000 1  126             Rx   D 1 01\n"  # "D": python-can takes any non-r
+    "   0.005000 1  127             rx   d 1 01\n"  # "rx": matched, not "Rx": Tx
+    "   0.006000 1  128             Rx   d c 01 02 03 04 05 06 07 08 09\n"  # DLC 12 > 8
+    "   0.007000 1  129             Rx   d 8 01 02\n"  # fewer bytes than the DLC
+    "   0.008000 1  0000012345      Rx   d 1 01\n"  # 10 id digits
+    "   0.009000 1  12Ax            Rx   d 1 01\n   0.010000 01  12AX  Rx  d 1 01\n"
+    "\x0c   0.011000 1  130             Rx   d 1 01\x0b\n" + "".join(CLASSIC),
+    "truncated last line": HEAD + TRIGGER + "".join(CLASSIC)
+    + "   0.005000 1  123             Rx   d 8 01 02 0",
+    "truncated mid id": HEAD + TRIGGER + "".join(CLASSIC) + "   0.005000 1  12",
+    "garbage lines": HEAD + TRIGGER + CLASSIC[0]
+    + "garbage here\n\n   1.015991 1  Statistic: D 0 R 0 XD 0 XR 0 E 0 O 0 B 0.00%\n"
+    "   0.015991 CAN 1 Status:chip status error passive - TxErr: 132 RxErr: 0\n"
+    "   3.297743 1  J1939TP FEE3p        6    0  0   -   Rx   d 23 A0 0F A6 60\n"
+    "// a comment\n   2.1 1 123 Qx d 1 01\n"
+    "   2.2 CANFD\n   2.3 canfd 1 Rx 123 1 0 8 8 01 02 03 04 05 06 07 08\n"
+    "  2.4 1 12\u00e9 Rx d 1 01\n  2.5 1 123 Rx d 1 01 \u00e9\u00e9\n"
+    "2.6 1  123  Rx  d  8  01 02 03 04 05 06 07 08 \u3000 x\n" + "".join(CLASSIC[1:]),
+    "long timestamps": HEAD + TRIGGER + "".join(CLASSIC)
+    + "6183340.9841433666 1  123             Rx   d 1 01\n"  # 17 digits: M / 10**k differs
+    "618334.098414336 1  123             Rx   d 1 01\n"  # 15 digits: exact
+    "   0.000000000000000000001 1  123   Rx   d 1 01\n",
+    "two trigger blocks": HEAD + TRIGGER + "".join(CLASSIC) + "End TriggerBlock\n"
+    "Begin Triggerblock Tue Jan 10 08:00:00.500 2023\n" + "".join(CLASSIC) + "End TriggerBlock\n",
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+@pytest.mark.parametrize("hint", [None, 1, 120])
+def test_hand_written_asc_variants(tmp_path, monkeypatch, name, hint):
+    if hint is not None:
+        monkeypatch.setattr(bulk_mod, "_ASC_HINT", hint)
+    path = tmp_path / "v.asc"
+    path.write_text(VARIANTS[name], encoding="utf-8", newline="\r\n" if "white" in name else "\n")
+    assert check_asc(path)
+
+
+def test_asc_line_python_can_raises_on_names_the_file_and_line(tmp_path):
+    """A classic line with fewer bytes than its DLC and text after them: python-can's int()
+    fails on the text; the bulk reader hands over at that frame, the error names the line
+    and the frames before it are kept."""
+    lines = [f"   {k * 0.01:.6f} 1  1{k % 10:02X}             Rx   d 2 00 {k % 256:02X}\n"
+             for k in range(100)]  # fmt: skip
+    lines[70] = "   0.700000 1  123             Rx   d 8 01 02  Length = 5\n"
+    path = tmp_path / "bad.asc"
+    path.write_text(HEAD + TRIGGER + "".join(lines))
+    with pytest.raises(InputError, match=r"bad\.asc:75: cannot read"):
+        list(LogSource(path))
+    src = BulkSource(path)
+    with pytest.raises(InputError, match=r"bad\.asc:75: cannot read this ASC log.*70 frames"):
+        list(src.chunks())
+    assert "python-can from frame 71" in src.report.reader, src.report.reader
+    assert src.report.read == 70
+    check_asc(path, bulk_reader="bulk, then python-can from frame 71 (a line the bulk reader "
+              "does not take)")  # fmt: skip
+    for bad in ("d 2 01 G1", "d 2 01 1FF", "d 1 +1"):  # not hex, over 255, int()'s sign
+        lines[70] = f"   0.700000 1  123             Rx   {bad}\n"
+        path.write_text(HEAD + TRIGGER + "".join(lines))
+        if "+" in bad:  # int("+1", 16) is 1: python-can takes it, by its own line code
+            assert len(check_asc(path)) == 100
+            continue
+        with pytest.raises(InputError, match=r"bad\.asc:75: cannot read this ASC log"):
+            list(BulkSource(path).chunks())
+        check_asc(path, bulk_reader=None)
+
+
+HEX_CASE = st.sampled_from(["{:X}", "{:x}"])
+SPACE = st.sampled_from([" ", "  ", "   ", "\t", " \t "])
+
+
+@st.composite
+def asc_line(draw):
+    """A line of a Vector ASC log: mostly classic frames in CANoe's and ASCWriter's
+    layouts, with FD, error, remote, event and junk lines among them."""
+    t = draw(st.integers(0, 10**9)) / 10 ** draw(st.integers(1, 9))
+    stamp = f"{t:.{draw(st.integers(1, 9))}f}"
+    ch = draw(st.integers(1, 16))
+    sp = draw(SPACE)
+    kind = draw(st.sampled_from(["classic"] * 6 + ["fd", "error", "remote", "event", "junk"]))
+    ext = draw(st.booleans())
+    ident = draw(st.integers(0, 0x1FFFFFFF if ext else 0x7FF))
+    id_text = draw(HEX_CASE).format(ident) + ("x" if ext else "")
+    dirn = draw(st.sampled_from(["Rx", "Tx"]))
+    if kind == "classic":
+        dlc = draw(st.integers(0, 15))
+        n = draw(st.sampled_from([min(8, can.util.dlc2len(dlc)), draw(st.integers(0, 8))]))
+        data = [draw(HEX_CASE).format(b).zfill(draw(st.sampled_from([1, 2])))
+                for b in draw(st.lists(st.integers(0, 255), min_size=n, max_size=n))]  # fmt: skip
+        tail = draw(st.sampled_from(["", "  Length = 239910 BitCount = 124 ID = 1784"]))
+        if n < min(8, can.util.dlc2len(dlc)):
+            tail = ""  # python-can would raise on the tail's first word
+        return (f"{' ' * draw(st.integers(0, 4))}{stamp}{sp}{ch}{sp}{id_text:<15}{sp}{dirn}"
+                f"{sp}d {dlc:x} {' '.join(data)}{tail}")  # fmt: skip
+    if kind == "fd":
+        size = draw(st.sampled_from([0, 1, 8, 12, 16, 20, 24, 32, 48, 64]))
+        data = " ".join(f"{b:02X}" for b in draw(st.binary(min_size=size, max_size=size)))
+        brs, esi = draw(st.integers(0, 1)), draw(st.integers(0, 1))
+        return (f"{stamp} CANFD {ch:>3} {dirn}{sp}{id_text:>8}  {'':>32} {brs} {esi} "
+                f"{can.util.len2dlc(size):x} {size:>2} {data} 0 0 1000 0 0 0 0 0")  # fmt: skip
+    if kind == "error":
+        return f"{stamp} {ch}{sp}ErrorFrame"
+    if kind == "remote":
+        return f"{stamp} {ch}{sp}{id_text:<15}{sp}{dirn}{sp}r {draw(st.integers(0, 8)):x}"
+    if kind == "event":
+        return draw(st.sampled_from([
+            f"{stamp} {ch}  Statistic: D 0 R 0 XD 0 XR 0 E 0 O 0 B 0.00%",
+            f"{stamp} CAN {ch} Status:chip status error active", "// comment",
+            f"{stamp} Start of measurement", "End TriggerBlock",
+            "Begin Triggerblock Tue Jan 10 08:00:00.500 2023",
+        ]))  # fmt: skip
+    return draw(st.text(st.characters(codec="utf-8", exclude_characters="\r\n"), max_size=40))
+
+
+@settings(
+    max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(lines=st.lists(asc_line(), min_size=1, max_size=60), hint=st.sampled_from([1, 200, 10**6]))
+def test_random_asc_logs_read_as_python_can_reads_them(tmp_path, monkeypatch, lines, hint):
+    monkeypatch.setattr(bulk_mod, "_ASC_HINT", hint)
+    path = tmp_path / "h.asc"
+    path.write_text(HEAD + TRIGGER + "\n".join(lines) + "\n", encoding="utf-8")
+    check_asc(path, bulk_reader=None)

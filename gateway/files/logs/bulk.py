@@ -647,6 +647,9 @@ def _asc_chunk(reader: can.ASCReader, lines: list[str], hexa: bool) -> Iterator[
             fast_at.append(rows)
     fast = concat(fast_parts) if fast_parts else None
     fast_line = np.concatenate(fast_at) if fast_at else np.zeros(0, np.int64)
+    if len(fast_parts) > 1:  # in file order (the groups come by line length)
+        order = np.argsort(fast_line, kind="stable")
+        fast, fast_line = concat(fast_parts).take(order), fast_line[order]
     # the other lines in file order, by python-can's code; the trigger blocks' start times
     start0 = reader.start_time
     changed: list[int] = []
