@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import gzip
 import random
+import re
 
 import can
 import numpy as np
@@ -186,19 +187,26 @@ def test_channel_and_range_and_backwards_time(tmp_path):
     compare_sources(reset)
 
 
+def assert_hands_over(path, *, line, frame, read):
+    """Both sources refuse ``path`` naming the file and ``line``; the bulk reader had
+    handed over to python-can at ``frame``, and the ``read`` frames before are counted."""
+    where = rf"{re.escape(path.name)}:{line}: cannot read this .* log"
+    with pytest.raises(InputError, match=where):
+        list(LogSource(path))
+    src = BulkSource(path)
+    with pytest.raises(InputError, match=rf"{where}.*\({read} frames read before\)"):
+        list(src.chunks())
+    assert f"python-can from frame {frame}" in src.report.reader, src.report.reader
+    assert src.report.read == read
+
+
 def test_bad_lines_fall_back_to_python_can_from_there(tmp_path):
     path = tmp_path / "odd.log"
     lines = [f"({1.0 + k * 0.01:f}) can0 1{k % 10:02X}#0011{k % 256:02X}\n" for k in range(100)]
     lines[60] = "(1.600000) can0 123#ABC\n"  # odd digits: python-can reads it its own way
     lines[70] = "garbage here\n"
     path.write_text("".join(lines))
-    with pytest.raises(InputError):
-        list(LogSource(path))
-    src = BulkSource(path)
-    with pytest.raises(InputError, match=r"odd\.log:71: cannot read"):
-        list(src.chunks())
-    assert "python-can from frame 61" in src.report.reader, src.report.reader
-    assert src.report.read == 70
+    assert_hands_over(path, line=71, frame=61, read=70)
     lines[70] = "(1.7) can0 123#00\n"
     path.write_text("".join(lines))
     compare_sources(path)
@@ -425,13 +433,7 @@ def test_asc_line_python_can_raises_on_names_the_file_and_line(tmp_path):
     lines[70] = "   0.700000 1  123             Rx   d 8 01 02  Length = 5\n"
     path = tmp_path / "bad.asc"
     path.write_text(HEAD + TRIGGER + "".join(lines))
-    with pytest.raises(InputError, match=r"bad\.asc:75: cannot read"):
-        list(LogSource(path))
-    src = BulkSource(path)
-    with pytest.raises(InputError, match=r"bad\.asc:75: cannot read this ASC log.*70 frames"):
-        list(src.chunks())
-    assert "python-can from frame 71" in src.report.reader, src.report.reader
-    assert src.report.read == 70
+    assert_hands_over(path, line=75, frame=71, read=70)
     check_asc(path, bulk_reader="bulk, then python-can from frame 71 (a line the bulk reader "
               "does not take)")  # fmt: skip
     for bad in ("d 2 01 G1", "d 2 01 1FF", "d 1 +1"):  # not hex, over 255, int()'s sign

@@ -93,10 +93,11 @@ def test_output_formats_and_range(simulated, tmp_path, fmt):
     assert s.path == "columnar"
 
 
-def test_an_asc_input_is_read_by_python_can_and_replayed_columnar(simulated, tmp_path):
-    log = simulated("spike", ".asc")
+@pytest.mark.parametrize("name", ["spike", "paper"])
+def test_an_asc_input_is_read_by_the_bulk_reader_and_replayed_columnar(simulated, tmp_path, name):
+    log = simulated(name, ".asc")
     s = both(log, tmp_path)
-    assert s.path == "columnar" and s.logs[0]["reader"] == "python-can"
+    assert s.path == "columnar" and s.logs[0]["reader"] == "bulk"
 
 
 @pytest.mark.parametrize("path", sorted(p for p in LOGS.iterdir() if p.suffix != ".md"),
