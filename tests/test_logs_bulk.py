@@ -376,6 +376,8 @@ VARIANTS = {
     "\n"  # FD remote: data length 0
     "   0.004000 CANFD   1 Rx        301                                   1 1 9  8 01 02 03 04"
     " 05 06 07 08 0 0 0 0 0 0\n"  # DLC 9 against 8 bytes: python-can warns
+    "   0.004100 CANFD   1 Rx        302  Name1  1 0 8  8 01 02 03 04 05 06 07 08 0 0\n"
+    "   0.004200 CANFD   1 Rx        303  12345  1 0 8  8 01 02 03 04 05 06 07 08 0 0\n"
     "   0.005000 CANFD   3 Tx ErrorFrame Not Acknowledge error, dominant error flag fffe c7 "
     "31ca Arb. 556 44 0 0 f 64\n" + "".join(CLASSIC),
     "error remote extended channels": HEAD + TRIGGER
@@ -478,12 +480,14 @@ def asc_line(draw):
         size = draw(st.sampled_from([0, 1, 8, 12, 16, 20, 24, 32, 48, 64]))
         data = " ".join(f"{b:02X}" for b in draw(st.binary(min_size=size, max_size=size)))
         brs, esi = draw(st.integers(0, 1)), draw(st.integers(0, 1))
-        return (f"{stamp} CANFD {ch:>3} {dirn}{sp}{id_text:>8}  {'':>32} {brs} {esi} "
+        name = draw(st.sampled_from(["", "Name_12", "12345"]))  # digits: python-can's BRS
+        return (f"{stamp} CANFD {ch:>3} {dirn}{sp}{id_text:>8}  {name:>32} {brs} {esi} "
                 f"{can.util.len2dlc(size):x} {size:>2} {data} 0 0 1000 0 0 0 0 0")  # fmt: skip
     if kind == "error":
-        return f"{stamp} {ch}{sp}ErrorFrame"
+        return f"{stamp} {ch}{sp}ErrorFrame{draw(st.sampled_from(['', ' ECC: 10100010']))}"
     if kind == "remote":
-        return f"{stamp} {ch}{sp}{id_text:<15}{sp}{dirn}{sp}r {draw(st.integers(0, 8)):x}"
+        after = draw(st.sampled_from(["", "8", "12", "x", "Length = 1704000"]))
+        return f"{stamp} {ch}{sp}{id_text:<15}{sp}{dirn}{sp}r {after}"
     if kind == "event":
         return draw(st.sampled_from([
             f"{stamp} {ch}  Statistic: D 0 R 0 XD 0 XR 0 E 0 O 0 B 0.00%",

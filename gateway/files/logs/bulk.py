@@ -725,78 +725,239 @@ def _asc_fixed(lines: list[str]) -> Iterator[tuple[np.ndarray, Frames]]:
             begins, ends = np.flatnonzero(edge == 1).tolist(), np.flatnonzero(edge == -1).tolist()
             spans = list(zip(begins, ends, strict=True))
             got = _asc_layout(mat[rows], spans)
-            if got is not None:
-                frames, ok = got
-                if len(frames):
-                    yield idx[rows[ok]], frames
+            if got is None:  # the first is no frame line of ours: python-can's code for all
+                continue
+            frames, ok = got
+            if len(frames):
+                yield idx[rows[ok]], frames
+            # the others of the layout may be lines of another kind ("d 0" and "r 0"): tried
+            # again by their own first (a first that is not its kind's is left out)
+            again = rows[~ok] if ok[0] else rows[~ok][1:]
+            todo = np.concatenate((again, todo))
 
 
 def _asc_layout(mat: np.ndarray, spans: list[tuple[int, int]]) -> tuple[Frames, np.ndarray] | None:
-    """Lines sharing token columns ``spans`` read as python-can reads a classic data frame
-    line (time, channel, id[x], Rx|Tx, d, DLC, data bytes): the frames of the rows that
-    are one exactly, and which rows those are; None if the layout is not that line's."""
-    if len(spans) < 6:
+    """Lines sharing token columns ``spans`` read as python-can reads a classic or CAN FD
+    data frame line: the frames of the rows that are one exactly, and which rows those
+    are; None if the layout is not one of those lines'."""
+    stamp = _stamp(mat, spans[0]) if len(spans) >= 3 else None
+    if stamp is None:
         return None
-    (s0, e0), (s1, e1), (s2, e2), (s3, e3), (s4, e4), (s5, e5) = spans[:6]
-    if e3 - s3 != 2 or e4 - s4 != 1 or e5 - s5 != 1 or not 1 <= e2 - s2 <= 9 or e1 - s1 > 9:
-        return None
-    first = mat[0, s0:e0].tobytes()
-    dot = first.find(b".")
-    digits = e0 - s0 - 1
-    if dot < 1 or dot == digits or digits > 15:  # M < 10**15 < 2**53: M / 10**k is exact
-        return None
+    (s1, e1), (s2, e2) = spans[1:3]
+    if e1 - s1 == 5 and mat[0, s1:e1].tobytes() == b"CANFD":
+        return _asc_fd(mat, spans, *stamp) if len(spans) >= 6 else None
+    if e2 - s2 == 10 and mat[0, s2:e2].tobytes() == b"ErrorFrame":
+        return _asc_error(mat, spans, *stamp)
+    if len(spans) >= 5 and spans[4][1] - spans[4][0] == 1 and mat[0, spans[4][0]] == 114:
+        return _asc_remote(mat, spans, *stamp)
+    return _asc_classic(mat, spans, *stamp) if len(spans) >= 6 else None
+
+
+def _asc_error(
+    mat: np.ndarray, spans: list[tuple[int, int]], t: np.ndarray, ok: np.ndarray
+) -> tuple[Frames, np.ndarray] | None:
+    """time, channel, ErrorFrame (then anything): python-can's Message(is_error_frame=True)
+    with its defaults (id 0, extended, received, no data)."""
+    s2, e2 = spans[2]
+    chan, good = _number(mat, spans[1])
+    ok &= good & (mat[:, s2:e2] == np.frombuffer(b"ErrorFrame", np.uint8)).all(axis=1)
     k = mat.shape[0]
-    # time: float(text) is the correctly rounded M / 10**k, as is this division
-    stamp = mat[:, s0:e0]
+    zero = np.zeros(k, np.int64)
+    flags = np.full(k, ERROR | EXT | RX)
+    return _frames(ok, t, chan, zero, flags, zero, zero, np.zeros((k, 8), np.uint8))
+
+
+def _asc_remote(
+    mat: np.ndarray, spans: list[tuple[int, int]], t: np.ndarray, ok: np.ndarray
+) -> tuple[Frames, np.ndarray] | None:
+    """time, channel, id[x], Rx|Tx, r, [DLC] (then anything): python-can reads the token
+    after ``r`` as a hex DLC when it is all digits, else the DLC is 0."""
+    s3, e3 = spans[3]
+    if e3 - s3 != 2:
+        return None
+    chan, good = _number(mat, spans[1])
+    ok &= good
+    got = _ident(mat, spans[2])
+    if got is None:
+        return None
+    ident, ext, good = got
+    ok &= good
+    c0 = mat[:, s3]
+    ok &= ((c0 == 82) | (c0 == 84)) & (mat[:, s3 + 1] == 120) & (mat[:, spans[4][0]] == 114)
+    k = mat.shape[0]
+    dlc = np.zeros(k, np.int64)
+    if len(spans) > 5:
+        s5, e5 = spans[5]
+        digits = (_DIG[mat[:, s5:e5]] != 255).all(axis=1)  # python-can: dlc_str.isdigit()
+        value, good = _number(mat, spans[5], _HEX, 16)
+        ok &= ~digits | good
+        dlc = np.where(digits, value, 0)
+    flags = ext * EXT + (c0 == 82) * RX + REMOTE
+    return _frames(
+        ok, t, chan, ident, flags, dlc, np.zeros(k, np.int64), np.zeros((k, 8), np.uint8)
+    )
+
+
+def _asc_classic(
+    mat: np.ndarray, spans: list[tuple[int, int]], t: np.ndarray, ok: np.ndarray
+) -> tuple[Frames, np.ndarray] | None:
+    """time, channel, id[x], Rx|Tx, d, DLC, the data bytes (then anything)."""
+    (s3, e3), (s4, e4), (s5, e5) = spans[3:6]
+    if e3 - s3 != 2 or e4 - s4 != 1 or e5 - s5 != 1:
+        return None
+    chan, good = _number(mat, spans[1])
+    ok &= good
+    got = _ident(mat, spans[2])
+    if got is None:
+        return None
+    ident, ext, good = got
+    ok &= good
+    c0 = mat[:, s3]
+    ok &= ((c0 == 82) | (c0 == 84)) & (mat[:, s3 + 1] == 120) & (mat[:, s4] == 100)
+    code, good = _number(mat, spans[5], _HEX, 16)
+    ok &= good
+    dlc = _DLC_LEN[np.minimum(code, 15)]
+    # python-can takes the first min(8, dlc2len(DLC)) tokens after the DLC
+    take = np.minimum(np.minimum(dlc, 8), len(spans) - 6)
+    data, good = _payload(mat, spans[6:], take, 8)
+    ok &= good
+    flags = ext * EXT + (c0 == 82) * RX
+    return _frames(ok, t, chan, ident, flags, dlc, take, data)
+
+
+def _asc_fd(
+    mat: np.ndarray, spans: list[tuple[int, int]], t: np.ndarray, ok: np.ndarray
+) -> tuple[Frames, np.ndarray] | None:
+    """time, CANFD, channel, Rx|Tx, id[x], [name], BRS, ESI, DLC, data length, the data
+    bytes, then at least one more token (python-can's split needs it)."""
+    (s1, e1), (s3, e3) = spans[1], spans[3]
+    if e3 - s3 != 2:
+        return None
+    s5, e5 = spans[5]
+    named = not mat[0, s5:e5].tobytes().isdigit()  # python-can: frame_name_or_brs.isdigit()
+    head = 6 if named else 5
+    if len(spans) < head + 5:
+        return None
+    (sb, eb), (se, ee), (sd, ed), (sl, el) = spans[head : head + 4]
+    if eb - sb != 1 or ee - se != 1 or ed - sd != 1 or not 1 <= el - sl <= 2:
+        return None
+    ok &= (mat[:, s1:e1] == np.frombuffer(b"CANFD", np.uint8)).all(axis=1)
+    chan, good = _number(mat, spans[2])
+    ok &= good
+    c0 = mat[:, s3]
+    ok &= ((c0 == 82) | (c0 == 84)) & (mat[:, s3 + 1] == 120)
+    got = _ident(mat, spans[4])
+    if got is None:
+        return None
+    ident, ext, good = got
+    ok &= good
+    if named:  # a name of digits alone would be python-can's BRS
+        ok &= (_DIG[mat[:, s5:e5]] == 255).any(axis=1)
+    else:
+        ok &= _DIG[mat[:, s5]] != 255
+    code, good = _number(mat, spans[head + 2], _HEX, 16)
+    ok &= good
+    length, good = _number(mat, spans[head + 3])
+    ok &= good & (length <= 64)
+    remote = length == 0
+    # a DLC that does not give the data length: python-can warns, its own code reads it
+    ok &= remote | (_DLC_LEN[np.minimum(code, 15)] == length)
+    take = np.minimum(length, len(spans) - head - 4)
+    data, good = _payload(mat, spans[head + 4 :], take, 64)
+    ok &= good
+    flags = (
+        FD + ext * EXT + (c0 == 82) * RX + remote * REMOTE
+        + (mat[:, sb] == 49) * BRS + (mat[:, se] == 49) * ESI
+    )  # fmt: skip
+    return _frames(ok, t, chan, ident, flags, np.where(remote, code, length), take, data)
+
+
+def _stamp(mat: np.ndarray, span: tuple[int, int]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The times of a column of ``digits.digits`` (python-can's ``float(text)``: the
+    correctly rounded M / 10**k, which this division is while M < 2**53), which rows have
+    one; None if the first row has none or too many digits."""
+    s, e = span
+    dot = mat[0, s:e].tobytes().find(b".")
+    digits = e - s - 1
+    if dot < 1 or dot == digits or digits > 15:  # M < 10**15 < 2**53
+        return None
+    stamp = mat[:, s:e]
     dig = _DIG[np.delete(stamp, dot, axis=1)]
     ok = (dig != 255).all(axis=1) & (stamp[:, dot] == 46)
     mant = dig.astype(np.int64) @ (10 ** np.arange(digits - 1, -1, -1, dtype=np.int64))
-    t = mant.astype(np.float64) / float(10 ** (digits - dot))
-    # channel
-    cd = _DIG[mat[:, s1:e1]]
-    ok &= (cd != 255).all(axis=1)
-    chan = cd.astype(np.int64) @ (10 ** np.arange(e1 - s1 - 1, -1, -1, dtype=np.int64))
-    # id, "x" for extended
-    w = e2 - s2
-    hv = _HEX[mat[:, s2:e2]]
-    last = mat[:, e2 - 1]
+    return mant.astype(np.float64) / float(10 ** (digits - dot)), ok
+
+
+def _number(
+    mat: np.ndarray, span: tuple[int, int], table: np.ndarray = _DIG, base: int = 10
+) -> tuple[np.ndarray, np.ndarray]:
+    """A column of digits (of ``table``'s base) as int64 (up to 9 digits), which rows."""
+    s, e = span
+    dig = _HEX[mat[:, s:e]] if table is _HEX else _DIG[mat[:, s:e]]
+    ok = (dig != 255).all(axis=1) & (e - s <= 9)
+    weights = base ** np.arange(e - s - 1, -1, -1, dtype=np.int64)
+    return dig.astype(np.int64) @ weights, ok
+
+
+def _ident(
+    mat: np.ndarray, span: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """python-can's ``_extract_can_id``: hex digits, ``x``/``X`` last for extended (up
+    to 8 digits here); None if the column is too wide."""
+    s, e = span
+    w = e - s
+    if not 1 <= w <= 9:
+        return None
+    hv = _HEX[mat[:, s:e]]
+    last = mat[:, e - 1]
     ext = (last == 120) | (last == 88)
     valid = hv != 255
-    ok &= np.where(ext, (w >= 2) & valid[:, :-1].all(axis=1), valid.all(axis=1) & (w <= 8))
-    ident = np.zeros(k, np.uint64)
+    ok = np.where(ext, (w >= 2) & valid[:, :-1].all(axis=1), valid.all(axis=1) & (w <= 8))
+    ident = np.zeros(mat.shape[0], np.uint64)
     for j in range(w):
-        digit = hv[:, j].astype(np.uint64)
-        shifted = (ident << np.uint64(4)) | digit
+        shifted = (ident << np.uint64(4)) | hv[:, j].astype(np.uint64)
         ident = np.where(ext, ident, shifted) if j == w - 1 else shifted
-    # direction, "d", DLC
-    c0 = mat[:, s3]
-    ok &= ((c0 == 82) | (c0 == 84)) & (mat[:, s3 + 1] == 120) & (mat[:, s4] == 100)
-    code = _HEX[mat[:, s5]]
-    ok &= code != 255
-    dlc = _DLC_LEN[np.minimum(code, 15)]
-    # data: python-can takes the first min(8, DLC) tokens after the DLC, int(token, 16) each
-    data_spans = spans[6:]
+    return ident, ext, ok
+
+
+def _payload(
+    mat: np.ndarray, spans: list[tuple[int, int]], take: np.ndarray, width: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """python-can's ``_process_data_string``: the first ``take`` tokens, ``int(token,
+    16)`` each (one or two hex digits here); which rows have them."""
     usable = 0
-    while usable < min(8, len(data_spans)) and data_spans[usable][1] - data_spans[usable][0] <= 2:
+    while usable < min(width, len(spans)) and spans[usable][1] - spans[usable][0] <= 2:
         usable += 1
-    take = np.minimum(np.minimum(dlc, 8), len(data_spans))
-    ok &= take <= usable
-    data = np.zeros((k, 8), np.uint8)
-    for j in range(usable):
-        s, e = data_spans[j]
+    ok = take <= usable
+    data = np.zeros((mat.shape[0], width), np.uint8)
+    for j in range(min(usable, int(take.max(initial=0)))):
+        s, e = spans[j]
         use = take > j
         v = _HEX[mat[:, s:e]].astype(np.int16)
         ok &= ~use | (v != 255).all(axis=1)
         byte = v[:, 0] if e - s == 1 else v[:, 0] * 16 + v[:, 1]
         data[:, j] = np.where(use, byte, 0).astype(np.uint8)
+    return data, ok
+
+
+def _frames(
+    ok: np.ndarray,
+    t: np.ndarray,
+    chan: np.ndarray,
+    ident: np.ndarray,
+    flags: np.ndarray,
+    dlc: np.ndarray,
+    length: np.ndarray,
+    data: np.ndarray,
+) -> tuple[Frames, np.ndarray]:
+    """The rows ``ok`` as frames (channel as python-can numbers it: the file's - 1)."""
     if not ok.all():
-        t, chan, ident, ext = t[ok], chan[ok], ident[ok], ext[ok]
-        c0, dlc, take, data = c0[ok], dlc[ok], take[ok], data[ok]
+        t, chan, ident, flags = t[ok], chan[ok], ident[ok], flags[ok]
+        dlc, length, data = dlc[ok], length[ok], data[ok]
     channel, channels = _channels_of(chan, 1)
-    flags = (ext * EXT + (c0 == 82) * RX).astype(np.uint8)
     frames = Frames(
-        t, ident.astype(np.uint32), flags, dlc.astype(np.int16), take.astype(np.int16), data,
-        channel, channels,
+        t, ident.astype(np.uint32), np.asarray(flags, np.uint8), dlc.astype(np.int16),
+        length.astype(np.int16), data, channel, channels,
     )  # fmt: skip
     return frames, ok
 
