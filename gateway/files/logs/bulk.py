@@ -19,8 +19,13 @@ parse itself. The readers here parse the common formats straight into arrays
   with plain string operations (no ``Message``); the error-class frames that
   python-can returns as extended data frames are marked for
   :mod:`gateway.files.logs.read`'s fix, as the per-frame path does.
-* **ASC**: the classic and CAN FD frame lines, error frames and the header lines of
-  python-can's ``ASCReader``.
+* **ASC**: python-can's ``ASCReader`` reads the header (and the trigger blocks' dates);
+  the classic, remote, error and CAN FD frame lines of a hex-base log are parsed a
+  chunk at a time as byte matrices: lines of one length with their spaces at the same
+  places share their tokens' columns, so every field is one column slice checked and
+  converted for all of them (the time as python-can's ``float()`` gives it). Every
+  other line (events, comments, decimal base, tabs, a line a check refuses) goes
+  through a copy of python-can's loop calling its own line methods.
 
 Anything a bulk reader does not take (another format, an unknown line, a parse
 error) is read by python-can: the file is opened again with python-can's reader,
