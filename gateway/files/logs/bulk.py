@@ -582,8 +582,9 @@ _DIG[48:58] = np.arange(10)
 _LAYOUTS = 16
 #: python-can's "Start of measurement" test (ASCReader.__iter__), verbatim
 _ASC_START = re.compile(r"^\d+\.\d+\s+Start of measurement")
-#: characters of text a chunk (``readlines`` hint): about CHUNK lines of CANoe's width
-_ASC_HINT = CHUNK * 64
+#: characters of text a chunk (``readlines`` hint), about 10 000 lines of CANoe's width:
+#: as fast as 4 times more, and 20 MiB less peak memory (1-min 16-var log: +9 MiB)
+_ASC_HINT = 1 << 19
 _DLC_LEN = np.array(can.util.CAN_FD_DLC, np.int16)
 
 
