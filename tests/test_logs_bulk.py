@@ -507,3 +507,44 @@ def test_random_asc_logs_read_as_python_can_reads_them(tmp_path, monkeypatch, li
     path = tmp_path / "h.asc"
     path.write_text(HEAD + TRIGGER + "\n".join(lines) + "\n", encoding="utf-8")
     check_asc(path, bulk_reader=None)
+
+
+@st.composite
+def can_frame(draw):
+    """A frame python-can's ASCWriter can write: classic, remote, error or FD."""
+    ext = draw(st.booleans())
+    kw = {
+        "timestamp": 1_700_000_000 + draw(st.integers(0, 10**9)) / 1e6,
+        "arbitration_id": draw(st.integers(0, 0x1FFFFFFF if ext else 0x7FF)),
+        "is_extended_id": ext,
+        "channel": draw(st.integers(0, 15)),
+        "is_rx": draw(st.booleans()),
+    }
+    kind = draw(st.sampled_from(["classic"] * 4 + ["remote", "error", "fd"]))
+    if kind == "classic":
+        kw["data"] = draw(st.binary(max_size=8))
+    elif kind == "remote":
+        kw.update(is_remote_frame=True, dlc=draw(st.integers(0, 8)))
+    elif kind == "error":
+        kw["is_error_frame"] = True
+    else:
+        size = draw(st.sampled_from([0, 1, 8, 12, 16, 20, 24, 32, 48, 64]))
+        kw.update(is_fd=True, data=draw(st.binary(min_size=size, max_size=size)),
+                  bitrate_switch=draw(st.booleans()),
+                  error_state_indicator=draw(st.booleans()))  # fmt: skip
+    return can.Message(**kw)
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(msgs=st.lists(can_frame(), min_size=1, max_size=80), hint=st.sampled_from([1, 300, 10**6]))
+def test_random_frames_through_asc_writer_read_as_python_can_reads_them(
+    tmp_path, monkeypatch, msgs, hint
+):
+    monkeypatch.setattr(bulk_mod, "_ASC_HINT", hint)
+    path = tmp_path / "w.asc"
+    with can.ASCWriter(str(path)) as w:
+        for m in sorted(msgs, key=lambda m: m.timestamp):
+            w.on_message_received(m)
+    assert len(check_asc(path)) == len(msgs)
