@@ -778,18 +778,11 @@ def _asc_remote(
 ) -> tuple[Frames, np.ndarray] | None:
     """time, channel, id[x], Rx|Tx, r, [DLC] (then anything): python-can reads the token
     after ``r`` as a hex DLC when it is all digits, else the DLC is 0."""
-    s3, e3 = spans[3]
-    if e3 - s3 != 2:
+    head = _head(mat, spans[1], spans[2], spans[3])
+    if head is None:
         return None
-    chan, good = _number(mat, spans[1])
-    ok &= good
-    got = _ident(mat, spans[2])
-    if got is None:
-        return None
-    ident, ext, good = got
-    ok &= good
-    c0 = mat[:, s3]
-    ok &= ((c0 == 82) | (c0 == 84)) & (mat[:, s3 + 1] == 120) & (mat[:, spans[4][0]] == 114)
+    chan, ident, ext, rx, good = head
+    ok &= good & (mat[:, spans[4][0]] == 114)
     k = mat.shape[0]
     dlc = np.zeros(k, np.int64)
     if len(spans) > 5:
@@ -798,7 +791,7 @@ def _asc_remote(
         value, good = _number(mat, spans[5], _HEX, 16)
         ok &= ~digits | good
         dlc = np.where(digits, value, 0)
-    flags = ext * EXT + (c0 == 82) * RX + REMOTE
+    flags = ext * EXT + rx * RX + REMOTE
     return _frames(
         ok, t, chan, ident, flags, dlc, np.zeros(k, np.int64), np.zeros((k, 8), np.uint8)
     )
@@ -808,18 +801,12 @@ def _asc_classic(
     mat: np.ndarray, spans: list[tuple[int, int]], t: np.ndarray, ok: np.ndarray
 ) -> tuple[Frames, np.ndarray] | None:
     """time, channel, id[x], Rx|Tx, d, DLC, the data bytes (then anything)."""
-    (s3, e3), (s4, e4), (s5, e5) = spans[3:6]
-    if e3 - s3 != 2 or e4 - s4 != 1 or e5 - s5 != 1:
+    (s4, e4), (s5, e5) = spans[4:6]
+    head = _head(mat, spans[1], spans[2], spans[3])
+    if e4 - s4 != 1 or e5 - s5 != 1 or head is None:
         return None
-    chan, good = _number(mat, spans[1])
-    ok &= good
-    got = _ident(mat, spans[2])
-    if got is None:
-        return None
-    ident, ext, good = got
-    ok &= good
-    c0 = mat[:, s3]
-    ok &= ((c0 == 82) | (c0 == 84)) & (mat[:, s3 + 1] == 120) & (mat[:, s4] == 100)
+    chan, ident, ext, rx, good = head
+    ok &= good & (mat[:, s4] == 100)
     code, good = _number(mat, spans[5], _HEX, 16)
     ok &= good
     dlc = _DLC_LEN[np.minimum(code, 15)]
@@ -827,7 +814,7 @@ def _asc_classic(
     take = np.minimum(np.minimum(dlc, 8), len(spans) - 6)
     data, good = _payload(mat, spans[6:], take, 8)
     ok &= good
-    flags = ext * EXT + (c0 == 82) * RX
+    flags = ext * EXT + rx * RX
     return _frames(ok, t, chan, ident, flags, dlc, take, data)
 
 
@@ -836,9 +823,7 @@ def _asc_fd(
 ) -> tuple[Frames, np.ndarray] | None:
     """time, CANFD, channel, Rx|Tx, id[x], [name], BRS, ESI, DLC, data length, the data
     bytes, then at least one more token (python-can's split needs it)."""
-    (s1, e1), (s3, e3) = spans[1], spans[3]
-    if e3 - s3 != 2:
-        return None
+    s1, e1 = spans[1]
     s5, e5 = spans[5]
     named = not mat[0, s5:e5].tobytes().isdigit()  # python-can: frame_name_or_brs.isdigit()
     head = 6 if named else 5
@@ -847,16 +832,11 @@ def _asc_fd(
     (sb, eb), (se, ee), (sd, ed), (sl, el) = spans[head : head + 4]
     if eb - sb != 1 or ee - se != 1 or ed - sd != 1 or not 1 <= el - sl <= 2:
         return None
-    ok &= (mat[:, s1:e1] == np.frombuffer(b"CANFD", np.uint8)).all(axis=1)
-    chan, good = _number(mat, spans[2])
-    ok &= good
-    c0 = mat[:, s3]
-    ok &= ((c0 == 82) | (c0 == 84)) & (mat[:, s3 + 1] == 120)
-    got = _ident(mat, spans[4])
-    if got is None:
+    fields = _head(mat, spans[2], spans[4], spans[3])
+    if fields is None:
         return None
-    ident, ext, good = got
-    ok &= good
+    chan, ident, ext, rx, good = fields
+    ok &= good & (mat[:, s1:e1] == np.frombuffer(b"CANFD", np.uint8)).all(axis=1)
     if named:  # a name of digits alone would be python-can's BRS
         ok &= (_DIG[mat[:, s5:e5]] == 255).any(axis=1)
     else:
@@ -872,10 +852,26 @@ def _asc_fd(
     data, good = _payload(mat, spans[head + 4 :], take, 64)
     ok &= good
     flags = (
-        FD + ext * EXT + (c0 == 82) * RX + remote * REMOTE
+        FD + ext * EXT + rx * RX + remote * REMOTE
         + (mat[:, sb] == 49) * BRS + (mat[:, se] == 49) * ESI
     )  # fmt: skip
     return _frames(ok, t, chan, ident, flags, np.where(remote, code, length), take, data)
+
+
+def _head(
+    mat: np.ndarray, chan: tuple[int, int], ident: tuple[int, int], direction: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Channel (digits), id (python-can's ``_extract_can_id``) and ``Rx``/``Tx`` (is_rx:
+    ``Rx``) of each row, and which rows have them; None if the columns cannot be those."""
+    s, e = direction
+    got = _ident(mat, ident)
+    if e - s != 2 or got is None:
+        return None
+    number, ok = _number(mat, chan)
+    can_id, ext, good = got
+    c0 = mat[:, s]
+    ok &= good & ((c0 == 82) | (c0 == 84)) & (mat[:, s + 1] == 120)
+    return number, can_id, ext, c0 == 82, ok
 
 
 def _stamp(mat: np.ndarray, span: tuple[int, int]) -> tuple[np.ndarray, np.ndarray] | None:
