@@ -308,10 +308,9 @@ def check_asc(path, *, bulk_reader="bulk"):
     times, the source policies and report too; returns the frames."""
     got_rel, err_rel = asc_bulk_relative(path)
     want_rel, err_want = asc_reference_relative(path)
-    assert (err_rel is None) == (err_want is None)
-    if err_want is None:
-        assert got_rel == want_rel
-    else:  # the bulk parse stops at the line python-can raises on, with the frames before
+    if err_rel is None:
+        assert err_want is None and got_rel == want_rel
+    else:  # the bulk parse hands over (python-can raises there, or a time is not finite)
         assert got_rel == want_rel[: len(got_rel)]
     want = reference(path)
     if want is not None:
@@ -411,6 +410,8 @@ VARIANTS = {
     + "6183340.9841433666 1  123             Rx   d 1 01\n"  # 17 digits: M / 10**k differs
     "618334.098414336 1  123             Rx   d 1 01\n"  # 15 digits: exact
     "   0.000000000000000000001 1  123   Rx   d 1 01\n",
+    "an infinite time": HEAD + TRIGGER + "".join(CLASSIC)
+    + "9" * 400 + ".0 1  123             Rx   d 1 01\n" + "".join(CLASSIC),  # float(): inf
     "two trigger blocks": HEAD + TRIGGER + "".join(CLASSIC) + "End TriggerBlock\n"
     "Begin Triggerblock Tue Jan 10 08:00:00.500 2023\n" + "".join(CLASSIC) + "End TriggerBlock\n",
 }  # fmt: skip
@@ -423,7 +424,14 @@ def test_hand_written_asc_variants(tmp_path, monkeypatch, name, hint):
         monkeypatch.setattr(bulk_mod, "_ASC_HINT", hint)
     path = tmp_path / "v.asc"
     path.write_text(VARIANTS[name], encoding="utf-8", newline="\r\n" if "white" in name else "\n")
-    assert check_asc(path)
+    if "infinite" not in name:
+        assert check_asc(path)
+        return
+    # python-can reads on from the frame stamped inf, so that its line is told
+    assert len(check_asc(path, bulk_reader="bulk, then python-can from frame 5 (a line the bulk "
+                         "reader does not take)")) == 9  # fmt: skip
+    src = compare_sources(path)
+    assert src.report.no_time == 1 and src.report.first_no_time == f"{path}:9"
 
 
 def test_asc_line_python_can_raises_on_names_the_file_and_line(tmp_path):

@@ -671,6 +671,8 @@ def _asc_chunk(reader: can.ASCReader, lines: list[str], hexa: bool) -> Iterator[
             before = reader.start_time
             msg = _asc_line(reader, lines[i])
             if msg is not None:
+                if not math.isfinite(msg.timestamp):  # python-can's reader, where it is told
+                    raise _Unparsed
                 msgs.append(msg)
                 slow_line.append(i)
             elif reader.start_time != before:
