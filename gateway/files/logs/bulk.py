@@ -19,8 +19,13 @@ parse itself. The readers here parse the common formats straight into arrays
   with plain string operations (no ``Message``); the error-class frames that
   python-can returns as extended data frames are marked for
   :mod:`gateway.files.logs.read`'s fix, as the per-frame path does.
-* **ASC**: the classic and CAN FD frame lines, error frames and the header lines of
-  python-can's ``ASCReader``.
+* **ASC**: python-can's ``ASCReader`` reads the header (and the trigger blocks' dates);
+  the classic, remote, error and CAN FD frame lines of a hex-base log are parsed a
+  chunk at a time as byte matrices: lines of one length with their spaces at the same
+  places share their tokens' columns, so every field is one column slice checked and
+  converted for all of them (the time as python-can's ``float()`` gives it). Every
+  other line (events, comments, decimal base, tabs, a line a check refuses) goes
+  through a copy of python-can's loop calling its own line methods.
 
 Anything a bulk reader does not take (another format, an unknown line, a parse
 error) is read by python-can: the file is opened again with python-can's reader,
@@ -35,6 +40,8 @@ from __future__ import annotations
 
 import contextlib
 import math
+import operator
+import re
 import zlib
 from collections import Counter
 from collections.abc import Generator, Iterable, Iterator, Sequence
@@ -42,6 +49,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
+import can.io.asc as _pc_asc
 import numpy as np
 
 from gateway.errors import InputError
@@ -561,10 +569,426 @@ def _text_frames(
     )  # fmt: skip
 
 
+# -- ASC ----------------------------------------------------------------------------------
+
+#: hex digit and decimal digit values of a byte (255: not one)
+_HEX = np.full(256, 255, np.uint8)
+_HEX[np.frombuffer(b"0123456789abcdef", np.uint8)] = np.arange(16)
+_HEX[np.frombuffer(b"ABCDEF", np.uint8)] = np.arange(10, 16)
+_DIG = np.full(256, 255, np.uint8)
+_DIG[48:58] = np.arange(10)
+#: layouts (token positions) tried in a chunk's lines of one length before the rest go
+#: through python-can's line code
+_LAYOUTS = 16
+#: python-can's "Start of measurement" test (ASCReader.__iter__), verbatim
+_ASC_START = re.compile(r"^\d+\.\d+\s+Start of measurement")
+#: characters of text a chunk (``readlines`` hint), about 10 000 lines of CANoe's width:
+#: as fast as 4 times more, and 20 MiB less peak memory (1-min 16-var log: +9 MiB)
+_ASC_HINT = 1 << 19
+_DLC_LEN = np.array(can.util.CAN_FD_DLC, np.int16)
+
+
+def _asc(text: Any, relative: bool = False) -> Iterator[Frames]:
+    """ASC text as python-can's ``ASCReader(relative_timestamp=relative)`` reads it, in
+    chunks: its header code, then the common frame lines parsed a chunk at a time and any
+    other line by python-can's own line code. A line that code raises on ends the bulk read
+    after the frames before it (:class:`_Unparsed`: python-can reads on from there)."""
+    reader = can.ASCReader(text, relative_timestamp=relative)
+    reader._extract_header()
+    hexa = reader._converted_base == 16
+    while True:
+        lines = text.readlines(_ASC_HINT)
+        if not lines:
+            return
+        yield from _asc_chunk(reader, lines, hexa)
+
+
+def _asc_line(reader: can.ASCReader, line: str) -> can.Message | None:
+    """One line as ``ASCReader.__iter__``'s loop takes it (its code, in its order): the
+    frame, or None (a trigger block sets ``reader.start_time``; other lines are skipped)."""
+    line = line.strip()
+    if trigger := _pc_asc.ASC_TRIGGER_REGEX.match(line):
+        reader.start_time = (
+            0.0
+            if reader.relative_timestamp
+            else reader._datetime_to_timestamp(trigger.group("datetime_string"))
+        )
+        return None
+    if _ASC_START.match(line) or not _pc_asc.ASC_MESSAGE_REGEX.match(line):
+        return None
+    kwargs: dict[str, Any] = {}
+    try:
+        stamp, channel, rest = line.split(None, 2)
+        kwargs["timestamp"] = float(stamp) + reader.start_time
+        if channel == "CANFD":
+            kwargs["is_fd"] = True
+        elif channel.isdigit():
+            kwargs["channel"] = int(channel) - 1
+        else:
+            return None
+    except ValueError:
+        return None
+    if "is_fd" in kwargs:
+        return reader._process_fd_can_frame(rest, kwargs)
+    return reader._process_classic_can_frame(rest, kwargs)
+
+
+def _pick(col: Sequence[str], index: np.ndarray) -> Sequence[str]:
+    if index.size == len(col):
+        return col
+    if index.size == 1:
+        return (col[int(index[0])],)
+    return operator.itemgetter(*index.tolist())(col) if index.size else ()
+
+
+def _asc_chunk(reader: can.ASCReader, lines: list[str], hexa: bool) -> Iterator[Frames]:
+    n = len(lines)
+    matched = np.zeros(n, bool)
+    fast_parts: list[Frames] = []
+    fast_at: list[np.ndarray] = []
+    if hexa:
+        for rows, frames in _asc_fixed(lines):
+            matched[rows] = True
+            fast_parts.append(frames)
+            fast_at.append(rows)
+    fast = concat(fast_parts) if fast_parts else None
+    fast_line = np.concatenate(fast_at) if fast_at else np.zeros(0, np.int64)
+    if len(fast_parts) > 1:  # in file order (the groups come by line length)
+        order = np.argsort(fast_line, kind="stable")
+        fast, fast_line = concat(fast_parts).take(order), fast_line[order]
+    # the other lines in file order, by python-can's code; the trigger blocks' start times
+    start0 = reader.start_time
+    changed: list[int] = []
+    starts: list[float] = []
+    msgs: list[can.Message] = []
+    slow_line: list[int] = []
+    parts: list[Frames] = []
+    at: list[np.ndarray] = []
+    bad = -1
+    try:
+        for i in np.flatnonzero(~matched).tolist():
+            bad = i
+            before = reader.start_time
+            msg = _asc_line(reader, lines[i])
+            if msg is not None:
+                if not math.isfinite(msg.timestamp):  # python-can's reader, where it is told
+                    raise _Unparsed
+                msgs.append(msg)
+                slow_line.append(i)
+            elif reader.start_time != before:
+                changed.append(i)
+                starts.append(reader.start_time)
+    except Exception:
+        if fast is not None:
+            keep = fast_line < bad
+            parts.append(_with_start(fast.take(keep), fast_line[keep], start0, changed, starts))
+            at.append(fast_line[keep])
+        if msgs:
+            parts.append(Frames.from_messages(msgs))
+            at.append(np.array(slow_line, np.int64))
+        if parts:
+            yield _in_line_order(parts, at)
+        raise _Unparsed from None
+    if fast is not None and len(fast):
+        parts.append(_with_start(fast, fast_line, start0, changed, starts))
+        at.append(fast_line)
+    if msgs:
+        parts.append(Frames.from_messages(msgs))
+        at.append(np.array(slow_line, np.int64))
+    if parts:
+        yield _in_line_order(parts, at)
+
+
+def _asc_fixed(lines: list[str]) -> Iterator[tuple[np.ndarray, Frames]]:
+    """The classic data frame lines (hex base), parsed as byte matrices: the lines of one
+    length whose spaces fall at the same places share their tokens' columns, so each field
+    is a column slice checked and converted for all of them at once. Yields (line numbers
+    in the chunk, frames without the start time); lines not taken are left out."""
+    n = len(lines)
+    lens = np.fromiter(map(len, lines), np.int64, n)
+    order = np.argsort(lens, kind="stable")
+    cuts = np.flatnonzero(np.diff(lens[order])) + 1
+    for idx in np.split(order, cuts):
+        width = int(lens[idx[0]])
+        if width < 12:  # "0.0 1 1 Rx d 0" is 14: no frame line this short
+            continue
+        group = _pick(lines, idx)
+        raw = "".join(group).encode("utf-8", "replace")
+        if len(raw) != width * idx.size:  # some are not ASCII: python-can's code for those
+            ascii_ = np.fromiter(map(str.isascii, group), bool, idx.size)
+            idx = idx[ascii_]
+            if not idx.size:
+                continue
+            raw = "".join(_pick(lines, idx)).encode()
+        mat = np.frombuffer(raw, np.uint8).reshape(idx.size, width)
+        space = (mat == 32) | (mat == 10)
+        todo = np.arange(idx.size)
+        for _ in range(_LAYOUTS):
+            if not todo.size:
+                break
+            layout = space[todo[0]]
+            same = (space[todo] == layout).all(axis=1)
+            rows, todo = todo[same], todo[~same]
+            edge = np.diff(np.concatenate(([0], (~layout).view(np.int8), [0])))
+            begins, ends = np.flatnonzero(edge == 1).tolist(), np.flatnonzero(edge == -1).tolist()
+            spans = list(zip(begins, ends, strict=True))
+            got = _asc_layout(mat[rows], spans)
+            if got is None:  # the first is no frame line of ours: python-can's code for all
+                continue
+            frames, ok = got
+            if len(frames):
+                yield idx[rows[ok]], frames
+            # the others of the layout may be lines of another kind ("d 0" and "r 0"): tried
+            # again by their own first (a first that is not its kind's is left out)
+            again = rows[~ok] if ok[0] else rows[~ok][1:]
+            todo = np.concatenate((again, todo))
+
+
+def _asc_layout(mat: np.ndarray, spans: list[tuple[int, int]]) -> tuple[Frames, np.ndarray] | None:
+    """Lines sharing token columns ``spans`` read as python-can reads a classic or CAN FD
+    data frame line: the frames of the rows that are one exactly, and which rows those
+    are; None if the layout is not one of those lines'."""
+    stamp = _stamp(mat, spans[0]) if len(spans) >= 3 else None
+    if stamp is None:
+        return None
+    (s1, e1), (s2, e2) = spans[1:3]
+    if e1 - s1 == 5 and mat[0, s1:e1].tobytes() == b"CANFD":
+        return _asc_fd(mat, spans, *stamp) if len(spans) >= 6 else None
+    if e2 - s2 == 10 and mat[0, s2:e2].tobytes() == b"ErrorFrame":
+        return _asc_error(mat, spans, *stamp)
+    if len(spans) >= 5 and spans[4][1] - spans[4][0] == 1 and mat[0, spans[4][0]] == 114:
+        return _asc_remote(mat, spans, *stamp)
+    return _asc_classic(mat, spans, *stamp) if len(spans) >= 6 else None
+
+
+def _asc_error(
+    mat: np.ndarray, spans: list[tuple[int, int]], t: np.ndarray, ok: np.ndarray
+) -> tuple[Frames, np.ndarray] | None:
+    """time, channel, ErrorFrame (then anything): python-can's Message(is_error_frame=True)
+    with its defaults (id 0, extended, received, no data)."""
+    s2, e2 = spans[2]
+    chan, good = _number(mat, spans[1])
+    ok &= good & (mat[:, s2:e2] == np.frombuffer(b"ErrorFrame", np.uint8)).all(axis=1)
+    k = mat.shape[0]
+    zero = np.zeros(k, np.int64)
+    flags = np.full(k, ERROR | EXT | RX)
+    return _frames(ok, t, chan, zero, flags, zero, zero, np.zeros((k, 8), np.uint8))
+
+
+def _asc_remote(
+    mat: np.ndarray, spans: list[tuple[int, int]], t: np.ndarray, ok: np.ndarray
+) -> tuple[Frames, np.ndarray] | None:
+    """time, channel, id[x], Rx|Tx, r, [DLC] (then anything): python-can reads the token
+    after ``r`` as a hex DLC when it is all digits, else the DLC is 0."""
+    head = _head(mat, spans[1], spans[2], spans[3])
+    if head is None:
+        return None
+    chan, ident, ext, rx, good = head
+    ok &= good & (mat[:, spans[4][0]] == 114)
+    k = mat.shape[0]
+    dlc = np.zeros(k, np.int64)
+    if len(spans) > 5:
+        s5, e5 = spans[5]
+        digits = (_DIG[mat[:, s5:e5]] != 255).all(axis=1)  # python-can: dlc_str.isdigit()
+        value, good = _number(mat, spans[5], _HEX, 16)
+        ok &= ~digits | good
+        dlc = np.where(digits, value, 0)
+    flags = ext * EXT + rx * RX + REMOTE
+    return _frames(
+        ok, t, chan, ident, flags, dlc, np.zeros(k, np.int64), np.zeros((k, 8), np.uint8)
+    )
+
+
+def _asc_classic(
+    mat: np.ndarray, spans: list[tuple[int, int]], t: np.ndarray, ok: np.ndarray
+) -> tuple[Frames, np.ndarray] | None:
+    """time, channel, id[x], Rx|Tx, d, DLC, the data bytes (then anything)."""
+    (s4, e4), (s5, e5) = spans[4:6]
+    head = _head(mat, spans[1], spans[2], spans[3])
+    if e4 - s4 != 1 or e5 - s5 != 1 or head is None:
+        return None
+    chan, ident, ext, rx, good = head
+    ok &= good & (mat[:, s4] == 100)
+    code, good = _number(mat, spans[5], _HEX, 16)
+    ok &= good
+    dlc = _DLC_LEN[np.minimum(code, 15)]
+    # python-can takes the first min(8, dlc2len(DLC)) tokens after the DLC
+    take = np.minimum(np.minimum(dlc, 8), len(spans) - 6)
+    data, good = _payload(mat, spans[6:], take, 8)
+    ok &= good
+    flags = ext * EXT + rx * RX
+    return _frames(ok, t, chan, ident, flags, dlc, take, data)
+
+
+def _asc_fd(
+    mat: np.ndarray, spans: list[tuple[int, int]], t: np.ndarray, ok: np.ndarray
+) -> tuple[Frames, np.ndarray] | None:
+    """time, CANFD, channel, Rx|Tx, id[x], [name], BRS, ESI, DLC, data length, the data
+    bytes, then at least one more token (python-can's split needs it)."""
+    s1, e1 = spans[1]
+    s5, e5 = spans[5]
+    named = not mat[0, s5:e5].tobytes().isdigit()  # python-can: frame_name_or_brs.isdigit()
+    head = 6 if named else 5
+    if len(spans) < head + 5:
+        return None
+    (sb, eb), (se, ee), (sd, ed), (sl, el) = spans[head : head + 4]
+    if eb - sb != 1 or ee - se != 1 or ed - sd != 1 or not 1 <= el - sl <= 2:
+        return None
+    fields = _head(mat, spans[2], spans[4], spans[3])
+    if fields is None:
+        return None
+    chan, ident, ext, rx, good = fields
+    ok &= good & (mat[:, s1:e1] == np.frombuffer(b"CANFD", np.uint8)).all(axis=1)
+    if named:  # a name of digits alone would be python-can's BRS
+        ok &= (_DIG[mat[:, s5:e5]] == 255).any(axis=1)
+    else:
+        ok &= _DIG[mat[:, s5]] != 255
+    code, good = _number(mat, spans[head + 2], _HEX, 16)
+    ok &= good
+    length, good = _number(mat, spans[head + 3])
+    ok &= good & (length <= 64)
+    remote = length == 0
+    # a DLC that does not give the data length: python-can warns, its own code reads it
+    ok &= remote | (_DLC_LEN[np.minimum(code, 15)] == length)
+    take = np.minimum(length, len(spans) - head - 4)
+    data, good = _payload(mat, spans[head + 4 :], take, 64)
+    ok &= good
+    flags = (
+        FD + ext * EXT + rx * RX + remote * REMOTE
+        + (mat[:, sb] == 49) * BRS + (mat[:, se] == 49) * ESI
+    )  # fmt: skip
+    return _frames(ok, t, chan, ident, flags, np.where(remote, code, length), take, data)
+
+
+def _head(
+    mat: np.ndarray, chan: tuple[int, int], ident: tuple[int, int], direction: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Channel (digits), id (python-can's ``_extract_can_id``) and ``Rx``/``Tx`` (is_rx:
+    ``Rx``) of each row, and which rows have them; None if the columns cannot be those."""
+    s, e = direction
+    got = _ident(mat, ident)
+    if e - s != 2 or got is None:
+        return None
+    number, ok = _number(mat, chan)
+    can_id, ext, good = got
+    c0 = mat[:, s]
+    ok &= good & ((c0 == 82) | (c0 == 84)) & (mat[:, s + 1] == 120)
+    return number, can_id, ext, c0 == 82, ok
+
+
+def _stamp(mat: np.ndarray, span: tuple[int, int]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The times of a column of ``digits.digits`` (python-can's ``float(text)``: the
+    correctly rounded M / 10**k, which this division is while M < 2**53), which rows have
+    one; None if the first row has none or too many digits."""
+    s, e = span
+    dot = mat[0, s:e].tobytes().find(b".")
+    digits = e - s - 1
+    if dot < 1 or dot == digits or digits > 15:  # M < 10**15 < 2**53
+        return None
+    stamp = mat[:, s:e]
+    dig = _DIG[np.delete(stamp, dot, axis=1)]
+    ok = (dig != 255).all(axis=1) & (stamp[:, dot] == 46)
+    mant = dig.astype(np.int64) @ (10 ** np.arange(digits - 1, -1, -1, dtype=np.int64))
+    return mant.astype(np.float64) / float(10 ** (digits - dot)), ok
+
+
+def _number(
+    mat: np.ndarray, span: tuple[int, int], table: np.ndarray = _DIG, base: int = 10
+) -> tuple[np.ndarray, np.ndarray]:
+    """A column of digits (of ``table``'s base) as int64 (up to 9 digits), which rows."""
+    s, e = span
+    dig = _HEX[mat[:, s:e]] if table is _HEX else _DIG[mat[:, s:e]]
+    ok = (dig != 255).all(axis=1) & (e - s <= 9)
+    weights = base ** np.arange(e - s - 1, -1, -1, dtype=np.int64)
+    return dig.astype(np.int64) @ weights, ok
+
+
+def _ident(
+    mat: np.ndarray, span: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """python-can's ``_extract_can_id``: hex digits, ``x``/``X`` last for extended (up
+    to 8 digits here); None if the column is too wide."""
+    s, e = span
+    w = e - s
+    if not 1 <= w <= 9:
+        return None
+    hv = _HEX[mat[:, s:e]]
+    last = mat[:, e - 1]
+    ext = (last == 120) | (last == 88)
+    valid = hv != 255
+    ok = np.where(ext, (w >= 2) & valid[:, :-1].all(axis=1), valid.all(axis=1) & (w <= 8))
+    ident = np.zeros(mat.shape[0], np.uint64)
+    for j in range(w):
+        shifted = (ident << np.uint64(4)) | hv[:, j].astype(np.uint64)
+        ident = np.where(ext, ident, shifted) if j == w - 1 else shifted
+    return ident, ext, ok
+
+
+def _payload(
+    mat: np.ndarray, spans: list[tuple[int, int]], take: np.ndarray, width: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """python-can's ``_process_data_string``: the first ``take`` tokens, ``int(token,
+    16)`` each (one or two hex digits here); which rows have them."""
+    usable = 0
+    while usable < min(width, len(spans)) and spans[usable][1] - spans[usable][0] <= 2:
+        usable += 1
+    ok = take <= usable
+    data = np.zeros((mat.shape[0], width), np.uint8)
+    for j in range(min(usable, int(take.max(initial=0)))):
+        s, e = spans[j]
+        use = take > j
+        v = _HEX[mat[:, s:e]].astype(np.int16)
+        ok &= ~use | (v != 255).all(axis=1)
+        byte = v[:, 0] if e - s == 1 else v[:, 0] * 16 + v[:, 1]
+        data[:, j] = np.where(use, byte, 0).astype(np.uint8)
+    return data, ok
+
+
+def _frames(
+    ok: np.ndarray,
+    t: np.ndarray,
+    chan: np.ndarray,
+    ident: np.ndarray,
+    flags: np.ndarray,
+    dlc: np.ndarray,
+    length: np.ndarray,
+    data: np.ndarray,
+) -> tuple[Frames, np.ndarray]:
+    """The rows ``ok`` as frames (channel as python-can numbers it: the file's - 1)."""
+    if not ok.all():
+        t, chan, ident, flags = t[ok], chan[ok], ident[ok], flags[ok]
+        dlc, length, data = dlc[ok], length[ok], data[ok]
+    channel, channels = _channels_of(chan, 1)
+    frames = Frames(
+        t, ident.astype(np.uint32), np.asarray(flags, np.uint8), dlc.astype(np.int16),
+        length.astype(np.int16), data, channel, channels,
+    )  # fmt: skip
+    return frames, ok
+
+
+def _with_start(
+    f: Frames, line: np.ndarray, start0: float, changed: list[int], starts: list[float]
+) -> Frames:
+    """Times of the fast lines plus the start time in force on their line (python-can's
+    ``float(stamp) + start_time``)."""
+    if not changed:
+        f.t = f.t + start0
+    else:
+        values = np.array([start0, *starts])
+        f.t = f.t + values[np.searchsorted(np.array(changed), line, side="right")]
+    return f
+
+
+def _in_line_order(parts: list[Frames], at: list[np.ndarray]) -> Frames:
+    if len(parts) == 1:
+        return parts[0]
+    return concat(parts).take(np.argsort(np.concatenate(at), kind="stable"))
+
+
 # -- the file, by whichever reader --------------------------------------------------------
 
 #: formats with a bulk reader
-BULK_FORMATS = frozenset({"blf", "log"})
+BULK_FORMATS = frozenset({"blf", "log", "asc"})
 
 
 class BulkSource(LogSource):
@@ -596,11 +1020,21 @@ class BulkSource(LogSource):
                 reader, lines, _ = _open(self.path, fmt)
                 self._text = lines
                 self._told = _byte_counter(reader)
-                it = _candump(lines, self._fixes)  # type: ignore[arg-type]
+                it = (
+                    _candump(lines, self._fixes)  # type: ignore[arg-type]
+                    if fmt == "log"
+                    else _asc(lines)
+                )
             self.reader = "bulk"
-            for chunk in it:
-                delivered += len(chunk)
-                yield chunk
+            # python-can's line code (ASC's other lines) may warn of a line it skips
+            with _capture_skips() as skipped:
+                try:
+                    for chunk in it:
+                        delivered += len(chunk)
+                        yield chunk
+                finally:
+                    self._skips = skipped.count
+                    self._skip_first = skipped.first
         except InputError:
             raise
         except Exception as exc:  # a line or object it does not take: python-can from here
