@@ -480,6 +480,32 @@ def test_once_and_json_on_a_replayed_log(
     assert ["S2 miscompare"] in faults
 
 
+def test_json_needs_no_rich(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """--json on a machine without the monitor extra (the vcan bench's guest ships none:
+    there ``quadvote monitor --json`` died with a ModuleNotFoundError traceback, because
+    the screen's module was imported for every output); --once then says what to install."""
+    import sys
+
+    log = _replayed_log(tmp_path)
+    capsys.readouterr()
+    for name in [m for m in sys.modules if m == "rich" or m.startswith("rich.")]:
+        monkeypatch.setitem(sys.modules, name, None)  # import rich... raises ImportError
+    for name in [m for m in sys.modules if m.startswith("gateway.tools.monitor.")]:
+        monkeypatch.delitem(sys.modules, name)  # imported again, without rich
+    cfg = str(BENCH_YAML)
+    argv = ["monitor", "-c", cfg, "--log", str(log), "--speed", "400", "--json"]
+    assert main([*argv, "--interval", "0.05"]) == 0
+    out, err = capsys.readouterr()
+    docs = [json.loads(x) for x in out.splitlines()]
+    assert err == "" and docs and docs[-1]["ended"].startswith("log ended")
+    assert "gateway.tools.monitor.render" not in sys.modules
+    assert main(["monitor", "-c", cfg, "--log", str(log), "--once"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'quadvote[monitor]'" in err
+
+
 def test_no_terminal_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["monitor", "-c", str(BENCH_YAML)]) == 2
     err = capsys.readouterr().err

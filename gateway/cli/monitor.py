@@ -93,15 +93,15 @@ def run(args: argparse.Namespace) -> int:
     else:
         cap, source = from_bus(monitor, config)
     signal.signal(signal.SIGTERM, lambda *_: cap.stop.set())
-    from gateway.tools.monitor.render import Screen
-
-    screen = Screen(source=source, origin=monitor.start)
     try:
-        if args.json:
+        if args.json:  # no screen: rich is not needed (nor imported)
             try:
                 return run_json(cap, sys.stdout, args.duration, args.interval)
             except KeyboardInterrupt:
                 return 0
+        from gateway.tools.monitor.render import Screen
+
+        screen = Screen(source=source, origin=monitor.start)
         if args.once:
             duration = (
                 args.duration

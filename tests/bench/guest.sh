@@ -12,6 +12,7 @@
 set -u
 OUT=$1
 IFACE=$2
+IFACE2=${QV_VCAN2:-vcan1}  # the dual-bus drill's second bus
 shift 2
 Q=/run/quadvote
 P="$OUT/progress"
@@ -23,12 +24,14 @@ say "booted; unpacking the runtime ($(du -m "$OUT/stage.tar" | cut -f1) MiB) int
 mkdir -p "$Q" && mount -t tmpfs -o size=1500m quadvote "$Q" || { say "cannot mount a tmpfs"; exit 1; }
 tar -xf "$OUT/stage.tar" -C "$Q" || { say "cannot unpack the runtime"; exit 1; }
 t1=$(now)
-say "unpacked; bringing up $IFACE (modprobe vcan, can-gw)"
+say "unpacked; bringing up $IFACE and $IFACE2 (modprobe vcan, can-gw)"
 modprobe vcan && modprobe can-gw || { say "modprobe vcan/can-gw failed"; exit 1; }
-ip link add dev "$IFACE" type vcan && ip link set up "$IFACE" || { say "no $IFACE"; exit 1; }
+for i in "$IFACE" "$IFACE2"; do
+    ip link add dev "$i" type vcan && ip link set up "$i" || { say "no $i"; exit 1; }
+done
 
 export PATH="$Q/py/bin:$PATH" LD_LIBRARY_PATH="$Q/py/lib" PYTHONPATH="$Q/repo" \
-    QV_VCAN="$IFACE" QV_IN_VM=1 HOME="$Q/home" TMPDIR="$Q/tmp" QV_BENCH_PROGRESS="$P" \
+    QV_VCAN="$IFACE" QV_VCAN2="$IFACE2" QV_IN_VM=1 HOME="$Q/home" TMPDIR="$Q/tmp" QV_BENCH_PROGRESS="$P" \
     PYTHONUNBUFFERED=1
 unset PYTHONDONTWRITEBYTECODE  # compile once into the tmpfs, not on every import
 mkdir -p "$HOME" "$TMPDIR"

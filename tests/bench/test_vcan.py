@@ -20,6 +20,7 @@ why it is what it is.
 from __future__ import annotations
 
 import itertools
+import json
 import re
 import signal
 import sqlite3
@@ -714,11 +715,6 @@ def test_sighup_takes_effect_without_a_gap_and_sigkill_keeps_the_record(
     assert kinds[-1][0] == "stop"  # the second run stopped cleanly; the first never could
 
 
-@pytest.mark.xfail(
-    reason="issue 20: a reload is parsed in the loop's interpreter and takes slots from it "
-    "on a starved CPU (4-22 measured); remove this mark once it is parsed outside it",
-    strict=False,
-)
 def test_sighup_misses_no_slot(cfg: tuple[Any, Any], sighup_run: dict) -> None:
     # By the daemon's own counters: from the heartbeat before the SIGHUP to the first
     # after its READY=1, no deadline skipped and no overrun. Judged only where the same
@@ -791,3 +787,300 @@ def test_bad_frames_are_counted_and_survived(cfg: tuple[Any, Any], tmp_path: Pat
     # and counted, on the health frame: five bus-off reports
     health = [d for t, d in vk.decode(db, frames, "QV_Health") if t >= t_bad]
     assert health[-1]["QV_BusOffCount"] == 5, health[-1]
+
+
+# --------------------------------------------------------------------------- 9
+
+#: AOA lane 3's value in the monitor drill: above the range's upper limit (45 deg)
+OUT_OF_RANGE = 60.0
+#: the monitor's refresh in the drill (s): a JSON object a second is enough to watch a
+#: fault, and costs the emulated CPU the daemon shares little
+MONITOR_INTERVAL_S = 1.0
+#: the daemon's steps a monitor may take to start and show the gateway (a Python start
+#: with cantools and the pipeline on the guest's CPU, as a daemon's: COLD_START_STEPS)
+MONITOR_START_STEPS = COLD_START_STEPS
+#: the daemon's steps from the fault's first frame to the monitor showing it: the
+#: range persistence (0.2 s, one step), the player's overlap with the steady one, and a
+#: refresh of the monitor (one object per 5 steps) that may wait for the CPU
+MONITOR_FAULT_STEPS = 50
+
+
+class MonitorJson:
+    """``quadvote monitor --json`` on the bench's bus: its objects, read as they come."""
+
+    def __init__(self, procs: list[Any], cfg_path: Path, tmp: Path) -> None:
+        self.path, self.err = tmp / "monitor.jsonl", tmp / "monitor.err"
+        argv = [sys.executable, "-m", "gateway", "monitor", "-c", str(cfg_path), "--json"]
+        argv += ["--interval", str(MONITOR_INTERVAL_S)]
+        self.proc = vk.Proc(argv, log=self.path, err=self.err, cwd=str(vk.ROOT))
+        procs.append(self.proc)
+        self.docs: list[dict] = []
+        self._offset, self._partial = 0, b""
+
+    def read(self) -> list[dict]:
+        with self.path.open("rb") as f:
+            f.seek(self._offset)
+            chunk = f.read()
+        self._offset += len(chunk)
+        data = self._partial + chunk
+        cut = data.rfind(b"\n") + 1
+        self._partial = data[cut:]
+        self.docs += [json.loads(line) for line in data[:cut].splitlines() if line.strip()]
+        return self.docs
+
+    def wait(self, cap: vk.Capture, pred: Any, steps: int, what: str) -> dict:
+        """The first object from now on for which ``pred`` holds, within ``steps`` of the
+        daemon's steps (its heartbeats in the capture); the monitor must live meanwhile."""
+        start = len(self.read())
+        n0 = vk.heartbeats(cap.frames())
+        while True:
+            for doc in self.read()[start:]:
+                if pred(doc):
+                    return doc
+            start = len(self.docs)
+            if not self.proc.alive():
+                raise AssertionError(
+                    f"the monitor exited ({self.proc.proc.returncode}) before {what}: "
+                    f"{self.err.read_text(errors='replace')[-2000:]}"
+                )
+            if vk.heartbeats(cap.frames()) - n0 > steps:
+                last = self.docs[-1] if self.docs else None
+                raise AssertionError(f"no monitor object with {what} within {steps} steps: {last}")
+            time.sleep(0.5)
+
+
+def _var(doc: dict, name: str) -> dict:
+    return next(v for v in doc["variables"] if v["name"] == name)
+
+
+def test_monitor_json_shows_the_lane_fault(cfg: tuple[Any, Any], tmp_path: Path) -> None:
+    # The engineer's view of a running bench (issue 23): ``quadvote monitor --json`` beside
+    # the daemon on the kernel vcan, reading frames only. AOA lane 3 goes out of range;
+    # the monitor's objects must say which lane, for which reason, with the gateway's
+    # heartbeat healthy, and the monitor must live through it and exit 0 on SIGTERM.
+    config, db = cfg
+    steady, fault = tmp_path / "steady.log", tmp_path / "fault.log"
+    vk.write_log(steady, steady_cycle(config), config, db)
+    rows = vk.steady_rows(config)
+    bad = [list(r) for r in rows]
+    bad[0][2] = OUT_OF_RANGE
+    valid = [[True] * 4 for _ in rows]
+    vk.write_log(fault, [vk.Cycle(bad, valid)] * STEADY_CYCLES, config, db, mark=0x7F4)
+    cfg_path = vk.config_vm(tmp_path)
+    with vk.bench(tmp_path) as procs:
+        cap = procs[0]
+        daemon = steady_daemon(procs, cap, db, steady, cfg_path, tmp_path)
+        mon = MonitorJson(procs, cfg_path, tmp_path)
+
+        def healthy(doc: dict) -> bool:
+            aoa_ = _var(doc, "AOA")
+            return (
+                doc["gateway"]["heard"]
+                and not doc["gateway"]["silent"]
+                and aoa_["quality"] == 4
+                and all(lane["valid"] for lane in aoa_["lanes"])
+            )
+
+        before = mon.wait(cap, healthy, MONITOR_START_STEPS, "the gateway voting at quality 4")
+        # the fault's player starts before the steady one stops: no gap in any lane
+        play = vk.player(fault, tmp_path, loop=True, name="fault")
+        procs.append(play)
+        cap.wait_for(lambda f: f.msg.arbitration_id == 0x7F4, 300, what="the fault log's start")
+        procs[1].stop()
+        t_fault = time.time()
+
+        def range3(doc: dict) -> bool:
+            lane3 = _var(doc, "AOA")["lanes"][2]
+            return "range" in lane3["reasons"] and lane3["valid"] is False
+
+        shown = mon.wait(cap, range3, MONITOR_FAULT_STEPS, "AOA lane 3 out for range")
+        cap.wait_steps(2 * round(MONITOR_INTERVAL_S * vk.RATE_HZ))  # two more objects
+        alive = mon.proc.alive()
+        rc_mon = mon.proc.stop()
+        rc = daemon.stop()
+        frames = cap.frames()
+    docs = mon.read()
+    errors = mon.err.read_text(errors="replace")
+    assert rc == 0, daemon.text()
+    # nothing crashed: the monitor ran to the SIGTERM, exited 0, said nothing on stderr,
+    # and every object it wrote is whole JSON with no end of its source in it
+    assert alive and rc_mon == 0, (rc_mon, errors)
+    assert "Traceback" not in errors and "error:" not in errors, errors
+    assert docs and not any("ended" in d for d in docs), docs[-1]
+    assert all(d["bus"]["bad"] == 0 for d in docs), docs[-1]["bus"]
+    # before the fault: four lanes in the vote, no reason on any
+    aoa_before = _var(before, "AOA")
+    assert [lane["reasons"] for lane in aoa_before["lanes"]] == [[]] * 4, aoa_before
+    # the fault as the monitor shows it: lane 3 (and no other) out for range, its input
+    # valid (the sensor says so: it is the voter that takes it out), its value the one sent
+    aoa_ = _var(shown, "AOA")
+    lanes = aoa_["lanes"]
+    assert [lane["signal"] for lane in lanes] == [1, 2, 3, 4]
+    assert lanes[2]["value"] == pytest.approx(OUT_OF_RANGE, abs=0.01), lanes[2]
+    assert lanes[2]["input_valid"] is True and lanes[2]["voted"] is False, lanes[2]
+    assert [("range" in lane["reasons"]) for lane in lanes] == [False, False, True, False], lanes
+    assert all(lane["valid"] for k, lane in enumerate(lanes) if k != 2), lanes
+    assert aoa_["quality"] == 3, aoa_
+    assert any(f.startswith("S3 ") and "range" in f for f in aoa_["faults"]), aoa_["faults"]
+    # and in its event list (newest first): range events on AOA S3 alone, the newest its
+    # declaration (the two players' overlap may have declared and cleared it before)
+    ranges = [e for e in shown["events"] if e["kind"] == "range"]
+    assert ranges and {(e["variable"], e["signal"]) for e in ranges} == {("AOA", 3)}, ranges
+    assert ranges[0]["state"] == "declared" and ranges[0]["text"] == "AOA S3 range declared"
+    # the heartbeat healthy in the same object: heard, not silent, younger than the
+    # silence bound, the daemon's own counters of a slow step at most what its frames say
+    gw = shown["gateway"]
+    assert gw["heard"] and not gw["silent"] and gw["restarts"] == 0, gw
+    assert gw["period_s"] == pytest.approx(vk.PERIOD) and gw["mode"] == "timer", gw
+    assert gw["health_heard"], gw
+    # the monitor agrees with the frames: the daemon's own output declared lane 3's range
+    # fault after the fault's first frame, and its heartbeat counted the same overruns
+    rows_after = aoa(db, frames, since=t_fault)
+    assert any(d["AOA_Range3"] == 1 for _, d in rows_after)
+    assert all(d["AOA_Range1"] == d["AOA_Range2"] == d["AOA_Range4"] == 0 for _, d in rows_after)
+    status = [d for _, d in vk.decode(db, frames, "QV_Status")]
+    overruns = {int(d["QV_Overruns"]) for d in status}
+    assert gw["counters"]["overruns"] in overruns, (gw["counters"], sorted(overruns))
+
+
+# --------------------------------------------------------------------------- 10
+
+#: how long vcan1 stays down in the dual-bus drill, in the daemon's steps (3 s at 5 Hz):
+#: longer than every sensor timeout (3 steps), so a lane fed by B alone would time out
+DUAL_DOWN_STEPS = 15
+#: the bus status frame (QV_BusStatus, a page per bus, one page with each heartbeat)
+BUS_STATUS_ID = 0x3F3
+
+
+def bus_pages(db: Any, frames: list[vk.Frame], name: str) -> list[tuple[float, dict]]:
+    """Bus ``name``'s pages of the bus status frame captured on bus A (vcan0), decoded."""
+    m = db.get_message_by_name("QV_BusStatus")
+    page = "AB".index(name)
+    out = []
+    for f in vk.on(frames, vk.IFACE):
+        if f.msg.arbitration_id != BUS_STATUS_ID or f.msg.is_remote_frame:
+            continue
+        d = m.decode(bytes(f.msg.data), decode_choices=False)
+        if d["QV_BusPage"] == page:
+            out.append((f.t, d))
+    return out
+
+
+def test_dual_bus_one_link_down_and_up(cfg: tuple[Any, Any], tmp_path: Path) -> None:
+    # Redundant buses (issue 24): the daemon on vcan0 (A) and vcan1 (B), every sensor sent
+    # on both. ``ip link set vcan1 down`` mid-run, then up: the vote goes on from A with no
+    # missed step and no quality drop, B is one bus_lost / bus_restored pair, and the
+    # daemon takes B's frames again within bus.resume_s of the link's return.
+    if (why := vk.missing((vk.IFACE2,))) is not None:
+        pytest.skip(f"no second vcan for the dual-bus drill: {why}")
+    config, db = cfg
+    a_log, b_log = tmp_path / "steady-a.log", tmp_path / "steady-b.log"
+    vk.write_log(a_log, steady_cycle(config), config, db)
+    vk.write_log(b_log, steady_cycle(config), config, db, iface=vk.IFACE2)
+    cfg_path = vk.config_dual(tmp_path)
+    dual, _ = vk.load_vm(cfg_path)
+    assert [b.name for b in dual.buses] == ["A", "B"], dual.buses
+    resume_s = dual.buses[1].resume_s
+    sensor_ids = {
+        db.get_message_by_name(s.message).frame_id for v in config.variables for s in v.sensors
+    }
+    with vk.bench(tmp_path, ifaces=(vk.IFACE, vk.IFACE2)) as procs:
+        cap = procs[0]
+        procs.append(vk.player(a_log, tmp_path, loop=True, name="player-a"))
+        procs.append(vk.player(b_log, tmp_path, loop=True, name="player-b"))
+        time.sleep(0.5)
+        daemon = vk.Daemon(cfg_path, tmp_path)
+        procs.append(daemon)
+        wait_quality(cap, db, 4, COLD_START_STEPS)
+        cap.wait_steps(10)
+        t_steady = time.time()
+        cap.wait_steps(10)  # the daemon's own steady steps on both buses, to judge against
+        t_down = time.time()
+        vk.ip_link("down", vk.IFACE2)  # B's canplayer exits on ENETDOWN; candump -D stays
+        m = db.get_message_by_name("QV_BusStatus")
+
+        def b_page(up: int) -> Any:
+            def pred(f: vk.Frame) -> bool:
+                if f.msg.arbitration_id != BUS_STATUS_ID or f.msg.channel != vk.IFACE:
+                    return False
+                d = m.decode(bytes(f.msg.data), decode_choices=False)
+                return bool(d["QV_BusPage"] == 1 and d["QV_B_Up"] == up)
+
+            return pred
+
+        cap.wait_for(b_page(0), 20, after=t_down, what="bus B reported down (QV_B_Up 0)")
+        cap.wait_steps(DUAL_DOWN_STEPS)
+        assert daemon.alive()
+        t_up = time.time()
+        vk.ip_link("up", vk.IFACE2)
+        procs.append(vk.player(b_log, tmp_path, loop=True, name="player-b2"))
+        vote = db.get_message_by_name("AOA_Vote").frame_id
+        first_b_out = cap.wait_for(
+            lambda f: f.msg.arbitration_id == vote and f.msg.channel == vk.IFACE2,
+            50,
+            after=t_up,
+            what="a vote sent on vcan1 after up",
+        )
+        first_b_in = cap.wait_for(
+            lambda f: f.msg.arbitration_id in sensor_ids and f.msg.channel == vk.IFACE2,
+            300,
+            after=t_up,
+            what="a sensor frame on vcan1 after up (its player restarted)",
+        )
+        b_back = cap.wait_for(b_page(1), 50, after=first_b_in.t, what="bus B up again (QV_B_Up 1)")
+        cap.wait_steps(10)
+        t_end = time.time()
+        rc = daemon.stop()
+        frames = cap.frames()
+    log = daemon.text()
+    assert rc == 0, log
+    a_frames = vk.on(frames, vk.IFACE)
+    bs = vk.beats(db, a_frames)
+    # the daemon kept its rate over the drill (else nothing below can be judged)
+    skipped, _ = vk.judge(vk.between(bs, t_steady, t_end), "the dual-bus drill")
+    # no missed step on A: one AOA_Vote per step from before the cut to the end, its
+    # rolling counter never skipping; and no quality drop on any variable
+    rows = [(t, d) for t, d in vk.decode(db, a_frames, "AOA_Vote") if t_steady <= t <= t_end]
+    window = vk.between(bs, t_steady, t_end)
+    assert len(rows) >= window[-1].steps - window[0].steps, (len(rows), window[0], window[-1])
+    counters = [int(d["AOA_Counter"]) for _, d in rows]
+    assert all((b - a) % 16 == 1 for a, b in itertools.pairwise(counters)), counters
+    for var in config.variables:
+        q = {d[f"{var.name}_Quality"] for t, d in vk.decode(db, a_frames, var.output.message)
+             if t_steady <= t <= t_end}  # fmt: skip
+        assert q == {4}, (var.name, q)
+    # B lost and back: exactly one pair, for B, in the record and the daemon's counters
+    events = read_events(tmp_path / "record.sqlite")
+    pairs = [(e.kind, e.detail) for e in events if e.kind in ("bus_lost", "bus_restored")]
+    assert [k for k, _ in pairs] == ["bus_lost", "bus_restored"], pairs
+    assert all(d.startswith("B: ") for _, d in pairs), pairs
+    assert "voting on A" in pairs[0][1], pairs
+    health = [(t, d) for t, d in vk.decode(db, a_frames, "QV_Health")]
+    assert [d["QV_Disconnects"] for t, d in health if t < t_down][-1] == 0
+    assert {d["QV_Disconnects"] for t, d in health if t >= b_back.t} == {1}, health[-1]
+    pages_b, pages_a = bus_pages(db, frames, "B"), bus_pages(db, frames, "A")
+    assert {d["QV_B_Disconnects"] for t, d in pages_b if t >= b_back.t} == {1}
+    assert {d["QV_A_Disconnects"] for _, d in pages_a} == {0}
+    assert {d["QV_A_Up"] for t, d in pages_a if t >= t_steady} == {1}
+    # an outage is not a bus error
+    status = [d for t, d in vk.decode(db, a_frames, "QV_Status") if t >= t_up]
+    assert status[-1]["QV_BusErrors"] == 0, status[-1]
+    # B again within bus.resume_s of its link's return, in the daemon's slots (the grid's
+    # origin from its heartbeats, as in the single-bus drill): its first vote sent on
+    # vcan1 within ceil(resume_s / period) + 1 slots of the slot the link came up in;
+    # and B's frames taken again (its page's frame count moving, QV_B_Up 1) within as
+    # many slots of B's first sensor frame, plus one: the pages of A and B alternate
+    origin = min(b.t - (b.slot + 1) * vk.PERIOD for b in bs)
+    within = int(np.ceil(resume_s / vk.PERIOD)) + 1
+    slot_up = int((t_up - origin) // vk.PERIOD)
+    s_out = vk.beat_after(bs, first_b_out.t)
+    assert s_out.slot - slot_up <= within, (s_out, slot_up, within, skipped)
+    slot_in = int((first_b_in.t - origin) // vk.PERIOD)
+    s_back = vk.beat_after(bs, b_back.t)
+    assert s_back.slot - slot_in <= within + 1, (s_back, slot_in, within)
+    frames_down = [d["QV_B_Frames"] for t, d in pages_b if t <= t_up][-1]
+    back_page = next(d for t, d in pages_b if t >= b_back.t)
+    assert back_page["QV_B_Frames"] != frames_down, (back_page, frames_down)
+    # and the daemon's log says it once each, naming the bus
+    assert log.count("B: interface lost") == 1, log
+    assert log.count("B: reconnected") + log.count("B: frames again") == 1, log

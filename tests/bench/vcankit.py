@@ -30,6 +30,8 @@ import yaml
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG_VM = Path(__file__).resolve().parent / "config" / "bench5.yaml"
 IFACE = os.environ.get("QV_VCAN", "vcan0")
+#: the second bus of the dual-bus drill (bus B; the first, A, is ``IFACE``)
+IFACE2 = os.environ.get("QV_VCAN2", "vcan1")
 TOOLS = ("candump", "cansend", "canplayer", "cangen", "ip")
 RATE_HZ = 5.0
 PERIOD = 1.0 / RATE_HZ
@@ -42,27 +44,28 @@ MARK_ID = 0x7F0
 STATUS_ID, HEALTH_ID = 0x3F0, 0x3F2
 
 
-def missing() -> str | None:
-    """Why the bench cannot run here (None: it can)."""
-    try:
-        sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
-    except (AttributeError, OSError) as exc:
-        return f"this kernel has no CAN sockets ({exc})"
-    try:
-        sock.bind((IFACE,))
-    except OSError as exc:
-        return f"no interface {IFACE} ({exc.strerror})"
-    finally:
-        sock.close()
+def missing(ifaces: Sequence[str] = (IFACE,)) -> str | None:
+    """Why the bench (on ``ifaces``) cannot run here (None: it can)."""
+    for iface in ifaces:
+        try:
+            sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        except (AttributeError, OSError) as exc:
+            return f"this kernel has no CAN sockets ({exc})"
+        try:
+            sock.bind((iface,))
+        except OSError as exc:
+            return f"no interface {iface} ({exc.strerror})"
+        finally:
+            sock.close()
     absent = [t for t in TOOLS if shutil.which(t) is None]
     if absent:
         return f"missing {', '.join(absent)} (apt-get install can-utils iproute2)"
     return None
 
 
-def ip_link(state: str) -> None:
+def ip_link(state: str, iface: str = IFACE) -> None:
     """``ip link set <iface> up|down`` (needs CAP_NET_ADMIN: root in the VM)."""
-    subprocess.run(["ip", "link", "set", IFACE, state], check=True)
+    subprocess.run(["ip", "link", "set", iface, state], check=True)
 
 
 # --------------------------------------------------------------------------- config
@@ -89,6 +92,18 @@ def config_vm(tmp: Path, name: str = "gw.yaml", **edits: Any) -> Path:
     path = tmp / name
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
+
+
+def config_dual(tmp: Path, name: str = "gw-dual.yaml", **edits: Any) -> Path:
+    """:func:`config_vm` on two redundant buses, A on ``IFACE`` and B on ``IFACE2``, as
+    ``config/bench-dual.yaml`` has them (every sensor on both, outputs and status frames
+    on both, the bus status frame ``QV_BusStatus`` with a page per bus)."""
+    dual = yaml.safe_load((ROOT / "config" / "bench-dual.yaml").read_text())
+    buses = dual["bus"]
+    for bus, iface in zip(buses, (IFACE, IFACE2), strict=True):
+        bus["channel"] = iface
+        bus["log_channel"] = [bus["log_channel"][0], iface]
+    return config_vm(tmp, name, bus=buses, bus_status=dual["bus_status"], **edits)
 
 
 def load_vm(path: Path | None = None) -> tuple[Any, Any]:
@@ -133,6 +148,7 @@ def write_log(
     db: Any,
     mark: int = MARK_ID,
     tag: int | None = None,
+    iface: str = IFACE,
 ) -> int:
     """A candump log of the cycles, ``PERIOD`` apart, framed by two ``mark`` frames.
 
@@ -146,7 +162,7 @@ def write_log(
     from gateway.canbus.codec import InputEncoder
 
     enc = InputEncoder(config, db)
-    lines = [f"(0.000000) {IFACE} {mark:03X}#01"]
+    lines = [f"(0.000000) {iface} {mark:03X}#01"]
     n = 0
     for k, cyc in enumerate(cycles):
         t = 0.001 + k * PERIOD
@@ -158,11 +174,11 @@ def write_log(
         ]
         for msg in frames:
             if keep is None or msg.arbitration_id in keep:
-                lines.append(f"({t:.6f}) {IFACE} {msg.arbitration_id:03X}#{bytes(msg.data).hex()}")
+                lines.append(f"({t:.6f}) {iface} {msg.arbitration_id:03X}#{bytes(msg.data).hex()}")
         if tag is not None:
-            lines.append(f"({t:.6f}) {IFACE} {tag:03X}#{(k & 0xFFFF).to_bytes(2, 'little').hex()}")
+            lines.append(f"({t:.6f}) {iface} {tag:03X}#{(k & 0xFFFF).to_bytes(2, 'little').hex()}")
         n = k + 1
-    lines.append(f"({0.001 + n * PERIOD:.6f}) {IFACE} {mark:03X}#02")
+    lines.append(f"({0.001 + n * PERIOD:.6f}) {iface} {mark:03X}#02")
     path.write_text("\n".join(lines) + "\n")
     return n
 
@@ -185,13 +201,18 @@ def all_lanes(config: Any) -> set[tuple[int, int]]:
 class Proc:
     """A child process, stopped (and reaped) when the test leaves it."""
 
-    def __init__(self, argv: Sequence[str], log: Path | None = None, **kw: Any) -> None:
+    def __init__(
+        self, argv: Sequence[str], log: Path | None = None, err: Path | None = None, **kw: Any
+    ) -> None:
         self.argv = list(argv)
         self.log = log
+        self.err = err  # stderr's own file (default: with stdout in ``log``)
         out = open(log, "w") if log is not None else subprocess.DEVNULL  # noqa: SIM115
-        self.proc = subprocess.Popen(self.argv, stdout=out, stderr=subprocess.STDOUT, **kw)
-        if log is not None:
-            out.close()
+        errs = open(err, "w") if err is not None else subprocess.STDOUT  # noqa: SIM115
+        self.proc = subprocess.Popen(self.argv, stdout=out, stderr=errs, **kw)
+        for f in (out, errs):
+            if not isinstance(f, int):
+                f.close()
 
     @property
     def pid(self) -> int:
@@ -327,16 +348,22 @@ class Frame:
 
 
 class Capture(Proc):
-    """``candump -L -D`` of the interface into a file (``-D``: survives the link going down).
+    """``candump -L -D`` of the interface (or ``ifaces``) into a file (``-D``: survives the
+    link going down). Each frame's ``msg.channel`` is the interface it was captured on.
 
     Read incrementally: a test polling the capture parses each line once (on an
-    emulated CPU, re-reading a growing capture would take the daemon's time).
+    emulated CPU, re-reading a growing capture would take the daemon's time). The
+    daemon's steps are counted from its heartbeats on the first interface alone (with
+    two buses it sends each heartbeat on both).
     """
 
-    def __init__(self, tmp: Path, filters: str = "", name: str = "capture") -> None:
+    def __init__(
+        self, tmp: Path, filters: str = "", name: str = "capture", ifaces: Sequence[str] = ()
+    ) -> None:
         self.path = tmp / f"{name}.log"
-        spec = IFACE + (f",{filters}" if filters else "")
-        super().__init__(["candump", "-L", "-D", spec], log=self.path)
+        self.ifaces = list(ifaces) or [IFACE]
+        specs = [i + (f",{filters}" if filters else "") for i in self.ifaces]
+        super().__init__(["candump", "-L", "-D", *specs], log=self.path)
         self._seen: list[Frame] = []
         self._offset = 0
         self._partial = b""
@@ -367,7 +394,7 @@ class Capture(Proc):
             for f in frames[start:]:
                 if f.t >= after and pred(f):
                     return f
-                if f.msg.arbitration_id == STATUS_ID and not f.msg.is_extended_id:
+                if is_beat(f, self.ifaces[0]):
                     beats += 1
                     last_beat = time.monotonic()
             start = len(frames)
@@ -382,11 +409,21 @@ class Capture(Proc):
         n = [0]
 
         def count(f: Frame) -> bool:
-            if f.msg.arbitration_id == STATUS_ID and not f.msg.is_extended_id:
+            if is_beat(f, self.ifaces[0]):
                 n[0] += 1
             return n[0] >= steps
 
         self.wait_for(count, steps, what=f"{steps} heartbeats")
+
+
+def is_beat(f: Frame, iface: str = IFACE) -> bool:
+    """A heartbeat (``QV_Status``) of the daemon on ``iface``."""
+    return f.msg.arbitration_id == STATUS_ID and not f.msg.is_extended_id and f.msg.channel == iface
+
+
+def on(frames: Sequence[Frame], iface: str) -> list[Frame]:
+    """The frames captured on ``iface``."""
+    return [f for f in frames if f.msg.channel == iface]
 
 
 def parse_log(text: str) -> list[Frame]:
@@ -411,6 +448,7 @@ def parse_log(text: str) -> list[Frame]:
             data=payload,
             dlc=len(payload),
             timestamp=t,
+            channel=parts[1],
         )
         out.append(Frame(t, msg))
     return out
@@ -430,11 +468,12 @@ def decode(db: Any, frames: Sequence[Frame], name: str) -> list[tuple[float, dic
 
 
 @contextlib.contextmanager
-def bench(tmp: Path, filters: str = "") -> Iterator[list[Proc]]:
-    """A capture running for the test, and a list where it puts the processes it starts:
-    every one of them is stopped when the test ends, pass or fail."""
+def bench(tmp: Path, filters: str = "", ifaces: Sequence[str] = ()) -> Iterator[list[Proc]]:
+    """A capture running for the test (of ``ifaces``, default ``IFACE``), and a list where
+    it puts the processes it starts: every one of them is stopped when the test ends,
+    pass or fail."""
     procs: list[Proc] = []
-    cap = Capture(tmp, filters)
+    cap = Capture(tmp, filters, ifaces=ifaces)
     procs.append(cap)
     try:
         yield procs
@@ -548,9 +587,9 @@ class Beat:
         return self.steps + self.skipped
 
 
-def beats(db: Any, frames: Sequence[Frame]) -> list[Beat]:
-    """The daemon's steps in a capture, in order (QV_Cycle unwrapped past 65535; a
-    restarted daemon's count starts again)."""
+def beats(db: Any, frames: Sequence[Frame], iface: str = IFACE) -> list[Beat]:
+    """The daemon's steps in a capture, from its heartbeats on ``iface``, in order (QV_Cycle
+    unwrapped past 65535; a restarted daemon's count starts again)."""
     status = db.get_message_by_name("QV_Status")
     health = db.get_message_by_name("QV_Health")
     out: list[Beat] = []
@@ -558,7 +597,7 @@ def beats(db: Any, frames: Sequence[Frame]) -> list[Beat]:
     wraps, last = 0, -1
     for f in frames:
         m = f.msg
-        if m.is_extended_id or m.is_error_frame or m.is_remote_frame:
+        if m.is_extended_id or m.is_error_frame or m.is_remote_frame or m.channel != iface:
             continue
         if m.arbitration_id == status.frame_id:
             pending = (f.t, status.decode(bytes(m.data), decode_choices=False))
@@ -584,9 +623,9 @@ def beats(db: Any, frames: Sequence[Frame]) -> list[Beat]:
     return out
 
 
-def heartbeats(frames: Sequence[Frame]) -> int:
-    """How many heartbeats a capture has (cheap: nothing decoded)."""
-    return sum(f.msg.arbitration_id == STATUS_ID and not f.msg.is_extended_id for f in frames)
+def heartbeats(frames: Sequence[Frame], iface: str = IFACE) -> int:
+    """How many heartbeats a capture has on ``iface`` (cheap: nothing decoded)."""
+    return sum(is_beat(f, iface) for f in frames)
 
 
 def beat_after(bs: Sequence[Beat], t: float) -> Beat:

@@ -27,13 +27,15 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, ClassVar
+from typing import IO, TYPE_CHECKING, Any, ClassVar
 
 import can
 
 from gateway.files.config import GatewayConfig
 from gateway.tools.monitor.model import Monitor, View
-from gateway.tools.monitor.render import Screen
+
+if TYPE_CHECKING:  # the screen needs rich (the monitor extra); --json must not
+    from gateway.tools.monitor.render import Screen
 
 #: refreshes per second of the display and of --json
 REFRESH_S = 0.1
