@@ -967,16 +967,17 @@ def bus_pages(db: Any, frames: list[vk.Frame], name: str) -> list[tuple[float, d
 
 
 def test_dual_bus_one_link_down_and_up(cfg: tuple[Any, Any], tmp_path: Path) -> None:
-    # Redundant buses (issue 24): the daemon on vcan0 (A) and vcan1 (B), every sensor sent
-    # on both. ``ip link set vcan1 down`` mid-run, then up: the vote goes on from A with no
-    # missed step and no quality drop, B is one bus_lost / bus_restored pair, and the
-    # daemon takes B's frames again within bus.resume_s of the link's return.
+    # Redundant buses (issue 24): the daemon on vcan0 (A) and vcan1 (B), every sensor frame
+    # sent on both at once by one node (tests/bench/dualnode.py, an ECU with a controller
+    # per bus). ``ip link set vcan1 down`` mid-run, then up: the vote goes on from A with no
+    # missed step and no quality drop, B is one bus_lost / bus_restored pair, the daemon
+    # takes B's frames again within bus.resume_s of the link's return, and each frame
+    # counts once (B's copies are A's duplicates) before the cut and after it.
     if (why := vk.missing((vk.IFACE2,))) is not None:
         pytest.skip(f"no second vcan for the dual-bus drill: {why}")
     config, db = cfg
-    a_log, b_log = tmp_path / "steady-a.log", tmp_path / "steady-b.log"
-    vk.write_log(a_log, steady_cycle(config), config, db)
-    vk.write_log(b_log, steady_cycle(config), config, db, iface=vk.IFACE2)
+    log = tmp_path / "steady.log"
+    vk.write_log(log, steady_cycle(config), config, db)
     cfg_path = vk.config_dual(tmp_path)
     dual, _ = vk.load_vm(cfg_path)
     assert [b.name for b in dual.buses] == ["A", "B"], dual.buses
@@ -986,8 +987,8 @@ def test_dual_bus_one_link_down_and_up(cfg: tuple[Any, Any], tmp_path: Path) -> 
     }
     with vk.bench(tmp_path, ifaces=(vk.IFACE, vk.IFACE2)) as procs:
         cap = procs[0]
-        procs.append(vk.player(a_log, tmp_path, loop=True, name="player-a"))
-        procs.append(vk.player(b_log, tmp_path, loop=True, name="player-b"))
+        node = [sys.executable, str(Path(vk.__file__).with_name("dualnode.py")), str(log)]
+        procs.append(vk.Proc([*node, vk.IFACE, vk.IFACE2], log=tmp_path / "node.out"))
         time.sleep(0.5)
         daemon = vk.Daemon(cfg_path, tmp_path)
         procs.append(daemon)
@@ -996,7 +997,7 @@ def test_dual_bus_one_link_down_and_up(cfg: tuple[Any, Any], tmp_path: Path) -> 
         t_steady = time.time()
         cap.wait_steps(10)  # the daemon's own steady steps on both buses, to judge against
         t_down = time.time()
-        vk.ip_link("down", vk.IFACE2)  # B's canplayer exits on ENETDOWN; candump -D stays
+        vk.ip_link("down", vk.IFACE2)  # the node's copies on B are lost; candump -D stays
         m = db.get_message_by_name("QV_BusStatus")
 
         def b_page(up: int) -> Any:
@@ -1012,8 +1013,7 @@ def test_dual_bus_one_link_down_and_up(cfg: tuple[Any, Any], tmp_path: Path) -> 
         cap.wait_steps(DUAL_DOWN_STEPS)
         assert daemon.alive()
         t_up = time.time()
-        vk.ip_link("up", vk.IFACE2)
-        procs.append(vk.player(b_log, tmp_path, loop=True, name="player-b2"))
+        vk.ip_link("up", vk.IFACE2)  # the node's next frame goes out on B again
         vote = db.get_message_by_name("AOA_Vote").frame_id
         first_b_out = cap.wait_for(
             lambda f: f.msg.arbitration_id == vote and f.msg.channel == vk.IFACE2,
@@ -1025,7 +1025,7 @@ def test_dual_bus_one_link_down_and_up(cfg: tuple[Any, Any], tmp_path: Path) -> 
             lambda f: f.msg.arbitration_id in sensor_ids and f.msg.channel == vk.IFACE2,
             300,
             after=t_up,
-            what="a sensor frame on vcan1 after up (its player restarted)",
+            what="a sensor frame on vcan1 after up",
         )
         b_back = cap.wait_for(b_page(1), 50, after=first_b_in.t, what="bus B up again (QV_B_Up 1)")
         cap.wait_steps(10)
@@ -1081,6 +1081,20 @@ def test_dual_bus_one_link_down_and_up(cfg: tuple[Any, Any], tmp_path: Path) -> 
     frames_down = [d["QV_B_Frames"] for t, d in pages_b if t <= t_up][-1]
     back_page = next(d for t, d in pages_b if t >= b_back.t)
     assert back_page["QV_B_Frames"] != frames_down, (back_page, frames_down)
+    # each frame counted once: every copy on B is a duplicate of A's, sent just before it,
+    # before the cut (the loss's bus_health entry) and to the end (the stop's), but for a
+    # copy whose A frame the daemon shed undecoded in an overload (QV_FramesShed)
+    shed = int(health[-1][1]["QV_FramesShed"])
+    counts = [
+        (int(m[1]), int(m[2]))
+        for e in events
+        if e.kind == "bus_health" and e.detail.startswith("B: ")
+        if (m := re.search(r"(\d+) frames \((\d+) duplicates", e.detail))
+    ]
+    assert len(counts) >= 3, counts  # at the loss, at the return, at the stop
+    for frames_b, dup_b in (counts[0], counts[-1]):
+        assert frames_b > 0 and frames_b - dup_b <= shed, (counts, shed)
+    assert counts[-1][0] > counts[0][0], counts  # and B carried frames after its return
     # and the daemon's log says it once each, naming the bus
     assert log.count("B: interface lost") == 1, log
     assert log.count("B: reconnected") + log.count("B: frames again") == 1, log
