@@ -1081,20 +1081,26 @@ def test_dual_bus_one_link_down_and_up(cfg: tuple[Any, Any], tmp_path: Path) -> 
     frames_down = [d["QV_B_Frames"] for t, d in pages_b if t <= t_up][-1]
     back_page = next(d for t, d in pages_b if t >= b_back.t)
     assert back_page["QV_B_Frames"] != frames_down, (back_page, frames_down)
-    # each frame counted once: every copy on B is a duplicate of A's, sent just before it,
-    # before the cut (the loss's bus_health entry) and to the end (the stop's), but for a
-    # copy whose A frame the daemon shed undecoded in an overload (QV_FramesShed)
+    # each frame counted once: of the two copies of a frame, one is the other's duplicate
+    # (B's of A's mostly, A's of B's where the daemon took B's copy first: two buses keep
+    # no order between them, measured 3 in 180), so at the stop B's frames are its own
+    # duplicates plus A's; one more for each frame whose copy the daemon shed undecoded
+    # (QV_FramesShed), and none else. B's copies before the cut were all counted too.
     shed = int(health[-1][1]["QV_FramesShed"])
-    counts = [
-        (int(m[1]), int(m[2]))
-        for e in events
-        if e.kind == "bus_health" and e.detail.startswith("B: ")
-        if (m := re.search(r"(\d+) frames \((\d+) duplicates", e.detail))
-    ]
-    assert len(counts) >= 3, counts  # at the loss, at the return, at the stop
-    for frames_b, dup_b in (counts[0], counts[-1]):
-        assert frames_b > 0 and frames_b - dup_b <= shed, (counts, shed)
-    assert counts[-1][0] > counts[0][0], counts  # and B carried frames after its return
+
+    def bus_counts(name: str) -> list[tuple[int, int]]:
+        return [
+            (int(m[1]), int(m[2]))
+            for e in events
+            if e.kind == "bus_health" and e.detail.startswith(f"{name}: ")
+            if (m := re.search(r"(\d+) frames \((\d+) duplicates", e.detail))
+        ]
+
+    counts_b, counts_a = bus_counts("B"), bus_counts("A")
+    assert len(counts_b) >= 3 and counts_a, (counts_b, counts_a)  # loss, return, stop
+    (frames_b, dup_b), (_, dup_a) = counts_b[-1], counts_a[-1]
+    assert 0 <= frames_b - dup_b - dup_a <= shed, (counts_b, counts_a, shed)
+    assert counts_b[0][1] > 0 and frames_b > counts_b[0][0], counts_b  # B carried copies
     # and the daemon's log says it once each, naming the bus
     assert log.count("B: interface lost") == 1, log
     assert log.count("B: reconnected") + log.count("B: frames again") == 1, log
