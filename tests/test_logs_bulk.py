@@ -14,7 +14,7 @@ import re
 import can
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from kit import ROOT
 
@@ -510,6 +510,15 @@ def asc_line(draw):
     max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(lines=st.lists(asc_line(), min_size=1, max_size=60), hint=st.sampled_from([1, 200, 10**6]))
+@example(  # found by this test: a line python-can warned of, then a clock reset at it (the
+    # skipped line was counted after the report was made, and the report said none)
+    lines=[
+        "0.0 1 0               Rx d 0 ",
+        "1.1 1 0               Rx d 0 ",
+        "0.0 CANFD   1 Rx        0      12345 0 0 1  1 00 0 0 1000 0 0 0 0 0",
+    ],
+    hint=1,
+)
 def test_random_asc_logs_read_as_python_can_reads_them(tmp_path, monkeypatch, lines, hint):
     monkeypatch.setattr(bulk_mod, "_ASC_HINT", hint)
     path = tmp_path / "h.asc"

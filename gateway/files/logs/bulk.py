@@ -1277,6 +1277,7 @@ class BulkSource(LogSource):
         except (EOFError, zlib.error) as exc:
             rep.truncated = f"the compressed stream ends early ({_one_line(exc)})"
         finally:
+            raw.close()  # first: its own finally hands over the lines python-can skipped
             rep.reader = self.reader
             self._told, self._done = None, self.size
             finish_report(
@@ -1284,7 +1285,6 @@ class BulkSource(LogSource):
                 (first_t, prev if frames else None, longest, longest_at), channels,
                 (self._skips, self._skip_first), self._audit,
             )  # fmt: skip
-            raw.close()
         if rep.frames == 0:
             raise InputError(self._why_empty())
 
