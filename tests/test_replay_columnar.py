@@ -290,6 +290,8 @@ def test_random_logs_with_gaps_own_frames_and_resets_on_cue_the_same_on_both_pat
 ):  # fmt: skip
     from gateway.files.logs import bulk
 
+    if max_gap == math.inf:  # never a gap: both paths step every slot of a pause
+        pauses = [(at, min(pause, 40.0)) for at, pause in pauses]
     d = tmp_path_factory.mktemp("opt")
     log = random_log(d / f"g{suffix}", seed, drop, jitter, bad, 3.0, pauses=pauses, own=own)
     options = ReplayOptions(max_gap=max_gap, carry_state=carry, reset_at=tuple(reset_at),

@@ -151,17 +151,34 @@ def test_bad_cluster_options_are_one_line_errors(tmp_path, logs, capsys):
     assert not (tmp_path / FLEET_CSV).exists()
 
 
-@pytest.mark.parametrize(
-    "option", [["--max-gap", "5"], ["--carry-state"], ["--reset-at", "3"], ["--keep-own-frames"]]
-)
-def test_replay_options_a_fleet_does_not_pass_on_are_refused(tmp_path, logs, capsys, option):
-    """A fleet replays each log with the defaults of these: an option it would drop is a
-    one-line error, never a fleet that silently replays something else."""
-    base = ["replay", str(logs["bias"]), "-c", str(BENCH_YAML), "-o", str(tmp_path), "--each"]
-    assert main([*base, *option]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith(f"error: {option[0]}: not yet with --each"), err
-    assert not any(tmp_path.iterdir())
+def test_a_fleets_replay_options_apply_to_each_log_as_to_a_single_replay(tmp_path, logs, capsys):
+    """--max-gap, --carry-state, --reset-at (each log's own time), --reset-variable and
+    --keep-own-frames reach every log of a fleet, here and on a LocalCluster: each log's
+    files are those of a single replay with the same options, byte for byte."""
+    options = ["--max-gap", "0.5", "--carry-state", "--reset-at", "1.5",
+               "--reset-variable", "AOA", "--keep-own-frames"]  # fmt: skip
+    out = tmp_path / "out"
+    for log, name in ((logs["bias"], "bias"), (logs["plain"], "plain")):
+        argv = ["replay", str(log), "-c", str(BENCH_YAML), "-o", str(out / name), *options]
+        assert main(argv) == 0
+        assert "reset at t = 1.5 s:" in capsys.readouterr().out  # the cue was decided
+    out.rename(tmp_path / "single")
+    args = [str(logs["bias"]), str(logs["plain"]), "-c", str(BENCH_YAML), "-o", str(out)]
+    assert main(["replay", *args, *options, "--each"]) == 0
+    out.rename(tmp_path / "here")
+    assert main(["replay", *args, *options, "--workers", "2"]) == 0
+    out.rename(tmp_path / "dask")
+    for run in ("here", "dask"):
+        for name in ("bias", "plain"):
+            _same_tree(tmp_path / "single" / name, tmp_path / run / name)
+        rows = _rows(tmp_path / run / FLEET_CSV)
+        for name in ("bias", "plain"):  # the Reset on cue, decided once in each log
+            assert int(rows[name]["resets_applied"]) + int(rows[name]["resets_refused"]) == 1
+    # and without the options, the files differ: the options were not lost on the way
+    assert main(["replay", *args, "--each"]) == 0
+    summary = json.loads((out / "bias" / "bias.summary.json").read_text())
+    single = json.loads((tmp_path / "single" / "bias" / "bias.summary.json").read_text())
+    assert summary["resets"] == [] and single["resets"], (summary["resets"], single["resets"])
 
 
 def test_a_fleet_is_held_to_the_usable_cores_as_the_sweep_is(tmp_path, logs, capsys):

@@ -13,9 +13,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
 from gateway.cli.argtypes import add_gaps, add_progress, capped_workers, times, whole
 from gateway.cli.argtypes import seconds as _seconds
+
+if TYPE_CHECKING:
+    from gateway.tools.replay import ReplayOptions
 
 HELP = "replay recorded CAN logs through the gateway (log time) and write what it voted"
 
@@ -93,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     from gateway.daemon.builder import load
     from gateway.files.config.buses import log_channel_map
     from gateway.files.logs import read_logs
-    from gateway.tools.replay import ReplayOptions, _utc, output_stem, replay
+    from gateway.tools.replay import _utc, output_stem, replay
 
     gateway = load(args.config, mode=args.mode)
     logs = read_logs(
@@ -103,13 +107,7 @@ def run(args: argparse.Namespace) -> int:
         stop=args.stop,
         buses=log_channel_map(gateway.config.buses),  # redundant buses: channel -> bus
     )
-    options = ReplayOptions(
-        max_gap=args.max_gap,
-        carry_state=args.carry_state,
-        reset_at=tuple(args.reset_at or ()),
-        reset_variables=tuple(args.reset_variables) if args.reset_variables else None,
-        keep_own_frames=args.keep_own_frames,
-    )
+    options = _options(args)
     plotting = False
     if args.plot:
         from gateway.tools import plot
@@ -170,6 +168,19 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _options(args: argparse.Namespace) -> ReplayOptions:
+    """The options beyond the gateway's own path, the same for one log and for a fleet."""
+    from gateway.tools.replay import ReplayOptions
+
+    return ReplayOptions(
+        max_gap=args.max_gap,
+        carry_state=args.carry_state,
+        reset_at=tuple(args.reset_at or ()),
+        reset_variables=tuple(args.reset_variables) if args.reset_variables else None,
+        keep_own_frames=args.keep_own_frames,
+    )
+
+
 def run_fleet(args: argparse.Namespace) -> int:
     """The logs as a fleet: a line per log as it ends, the failures on stderr."""
     from gateway.errors import InputError
@@ -180,18 +191,6 @@ def run_fleet(args: argparse.Namespace) -> int:
             "--record: a fleet's logs are replayed apart (on Dask, by other processes); "
             "replay them one at a time to append their events to a record"
         )
-    for given, flag in (
-        (args.max_gap is not None, "--max-gap"),
-        (args.carry_state, "--carry-state"),
-        (bool(args.reset_at), "--reset-at"),
-        (bool(args.reset_variables), "--reset-variable"),
-        (args.keep_own_frames, "--keep-own-frames"),
-    ):
-        if given:  # a fleet's units replay with the defaults of these, never silently
-            raise InputError(
-                f"{flag}: not yet with --each, --workers or --scheduler (a fleet replays "
-                "each log with the defaults); replay the log alone to use it"
-            )
     plot = args.plot
     if plot:
         from gateway.tools import plot as figures
@@ -226,6 +225,7 @@ def run_fleet(args: argparse.Namespace) -> int:
         progress=args.progress,
         on_done=done,
         columnar=False if args.per_frame else None,
+        options=_options(args),
     )
     n, failed = len(result.outcomes), len(result.failed)
     print(f"replayed {n - failed} of {n} logs in {result.seconds:.1f} s: "

@@ -41,7 +41,7 @@ from gateway.errors import InputError, QuadvoteError
 from gateway.files.logs import LogSet, read_logs
 from gateway.files.logs.write import atomic_output, output_dir
 from gateway.tools.progress import Progress
-from gateway.tools.replay import PROGRESS_EVERY, output_stem, replay
+from gateway.tools.replay import PROGRESS_EVERY, ReplayOptions, output_stem, replay
 from gateway.voter.roles import EVENT_ROLES
 
 FLEET_CSV = "fleet.csv"
@@ -89,6 +89,7 @@ class FleetSpec:
     stop: float | None = None
     plot: bool = False  # each log's figures (where matplotlib is installed)
     columnar: bool | None = None  # the replay's path: None its choice, False per frame
+    options: ReplayOptions | None = None  # gaps, state, Resets on cue, own frames: per log
     topic: str | None = None  # the Dask event topic a worker reports its frames on
 
 
@@ -205,6 +206,7 @@ def replay_log(
             log_names=[unit.path],
             fmt=spec.fmt,
             progress=False,
+            options=spec.options,
             columnar=spec.columnar,
         )
         if spec.plot:
@@ -400,13 +402,16 @@ def fleet(
     progress: bool | None = None,
     on_done: Callable[[LogOutcome], None] | None = None,
     columnar: bool | None = None,
+    options: ReplayOptions | None = None,
 ) -> FleetResult:
     """Replay every log on its own into OUTDIR/NAME and write ``fleet.csv`` (and, with
     ``plot``, each log's figures and ``fleet.png``); on a Dask LocalCluster of
     ``workers`` processes, on the cluster at ``scheduler``, or else in this process.
     ``on_done(outcome)`` is told of each log as it ends, in the order they end.
     ``columnar``: each log's replay path, as :func:`gateway.tools.replay.replay`'s (None:
-    the columnar one where it can replay the log, False: frame by frame)."""
+    the columnar one where it can replay the log, False: frame by frame); ``options``
+    apply to each log on its own, as to a single replay (``reset_at`` in each log's own
+    time from its first frame)."""
     from gateway.daemon.builder import load
 
     began = time.perf_counter()
@@ -416,7 +421,9 @@ def fleet(
     names = [v.name for v in load(config_path, mode=mode).config.variables]  # checked once
     out = output_dir(outdir)
     units = plan(logs, out)
-    spec = FleetSpec(config_path, mode, fmt, channel, start, stop, plot, columnar=columnar)
+    spec = FleetSpec(
+        config_path, mode, fmt, channel, start, stop, plot, columnar=columnar, options=options
+    )
     outcomes: dict[int, LogOutcome] = {}
     with contextlib.ExitStack() as stack:
         bars = _Bars(progress, len(units))
