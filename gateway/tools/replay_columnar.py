@@ -31,6 +31,7 @@ from can.util import channel2int
 
 from gateway.core.columnar import ColumnarFeed, unsupported
 from gateway.core.stepper import Gap
+from gateway.files.logs import asc_out
 from gateway.files.logs.bulk import ERROR, EXT, FD, REMOTE, RX, BulkSource, Frames
 from gateway.voter.roles import NOT_OUTPUTS, VOTER_ROLES
 
@@ -265,8 +266,10 @@ class _BulkWriter:
         self.w = writer
         self.fmt = writer.fmt
         self.fast_blf = self.fmt == "blf" and _write._FAST_BLF
+        self.fast_asc = self.fmt == "asc" and asc_out.takes(writer._writer)
         self._cached: Frames | None = None
         self._records = memoryview(b"")
+        self._lines: list[tuple[Frames, str, np.ndarray] | None] = [None, None]
 
     def write(self, chunk: Frames, lo: int, hi: int) -> None:
         if hi <= lo:
@@ -275,6 +278,8 @@ class _BulkWriter:
             self._blf(chunk, lo, hi)
         elif self.fmt == "log":
             self._candump(chunk, lo, hi)
+        elif self.fast_asc:
+            self._asc(chunk, lo, hi)
         else:
             self._per_frame(chunk, lo, hi)
 
@@ -332,6 +337,38 @@ class _BulkWriter:
     def _blf_channel(self, bw: Any, channel: Any) -> int:
         number = channel2int(channel)
         return int(bw.channel if number is None else number + 1)
+
+    def _asc(self, frames: Frames, lo: int, hi: int) -> None:
+        """python-can's ASC lines (``ASCWriter.on_message_received``), formatted for all of
+        ``frames`` at once (:func:`asc_out.asc_lines`) and written a range at a time. The
+        first frame of the log goes through the writer: it writes the header and sets the
+        start the times are relative to."""
+        aw = self.w._writer
+        if not aw.header_written:
+            self._per_frame(frames, lo, lo + 1)
+            lo += 1
+            if lo == hi:
+                return
+        lines = self._asc_text(frames, aw)
+        if lines is None:
+            self._per_frame(frames, lo, hi)
+            return
+        text, at = lines
+        aw.file.write(text[at[lo] : at[hi]])
+        self.w.frames += hi - lo
+
+    def _asc_text(self, frames: Frames, aw: Any) -> tuple[str, np.ndarray] | None:
+        """The lines of ``frames`` and their offsets, kept for the two frame sets written
+        last (a chunk's input frames and a run of steps' frames alternate)."""
+        for entry in self._lines:
+            if entry is not None and entry[0] is frames:
+                self._lines = [entry, *(e for e in self._lines if e is not entry)]
+                return entry[1], entry[2]
+        lines = asc_out.asc_lines(frames, aw.started, aw.channel)
+        if lines is None:
+            return None
+        self._lines = [(frames, *lines), self._lines[0]]
+        return lines
 
     def _candump(self, chunk: Frames, lo: int, hi: int) -> None:
         """python-can's candump lines (``CanutilsLogWriter.on_message_received``)."""
