@@ -235,7 +235,7 @@ def random_log(path, seed, drop, jitter, bad, seconds, pauses=(), own=0.0):
     jitter=st.sampled_from([0.0, 0.004, 0.009, 0.02]),
     bad=st.sampled_from([0.0, 0.02, 0.2]),
     suffix=st.sampled_from([".blf", ".log"]),
-    fmt=st.sampled_from([None, "log", "blf"]),
+    fmt=st.sampled_from([None, "log", "blf", "asc"]),
     seconds=st.sampled_from([2.0, 4.0]),
 )
 def test_random_logs_replay_the_same_on_both_paths(
@@ -319,7 +319,7 @@ def test_a_replays_own_output_log_replayed_again(simulated, tmp_path):
 
 
 @pytest.mark.parametrize("carry", [False, True])
-@pytest.mark.parametrize("suffix", [".blf", ".log"])
+@pytest.mark.parametrize("suffix", [".blf", ".log", ".asc"])
 def test_gaps_of_days_with_resets_on_cue_and_the_state_carried(tmp_path, carry, suffix):
     log = random_log(tmp_path / f"gap{suffix}", 11, 0.01, 0.004, 0.02, 6.0,
                      pauses=[(0.3, 2 * 86400.0), (0.7, 5.0)])  # fmt: skip
@@ -368,7 +368,7 @@ def test_a_fleets_logs_take_the_same_path_as_one_replay(simulated, tmp_path):
     assert all(o.summary["path"] == "per-frame (asked for)" for o in runs[False].outcomes)
 
 
-@pytest.mark.parametrize("fmt", ["log", "blf"])
+@pytest.mark.parametrize("fmt", ["log", "blf", "asc"])
 def test_nan_times_and_bus_error_lines_replay_the_same(tmp_path, fmt):
     log = random_log(tmp_path / "e.log", 9, 0.0, 0.0, 0.0, 2.0)
     lines = log.read_text().splitlines(keepends=True)
@@ -433,7 +433,7 @@ def test_outputs_written_many_steps_at_once_in_short_runs(simulated, tmp_path, m
     assert len(calls) > s.cycles / 7 and max(calls) == 7
 
 
-@pytest.mark.parametrize("fmt", ["blf", "log"])
+@pytest.mark.parametrize("fmt", ["blf", "log", "asc"])
 def test_a_gap_of_many_slots_and_status_every_third_step(tmp_path, monkeypatch, fmt):
     """A 25 s pause stepped through slot by slot (``max_gap`` 60 s: 2 500 slots in one chunk,
     written 1 024 steps at a time), another crossed as a gap (the default), and status
@@ -461,10 +461,43 @@ def test_a_gap_of_many_slots_and_status_every_third_step(tmp_path, monkeypatch, 
 
 def test_outputs_the_bulk_writer_does_not_take_are_written_step_by_step(simulated, tmp_path,
                                                                        monkeypatch):  # fmt: skip
-    """An ASC output log: the steps' frames through python-can's writer, step by step."""
+    """A BLF output log without the one-struct path: the steps' frames through python-can's
+    writer, step by step."""
+    from gateway.files.logs import write
+
+    monkeypatch.setattr(write, "_FAST_BLF", False)
     calls = _flushes(monkeypatch)
-    s = both(simulated("spike", ".blf"), tmp_path, fmt="asc")
+    s = both(simulated("spike", ".blf"), tmp_path, fmt="blf")
     assert s.path == "columnar" and not calls
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log"])
+def test_an_asc_output_log_is_written_from_the_arrays(simulated, tmp_path, monkeypatch, suffix):
+    """ASC output: the input frames and the steps' frames formatted from the arrays (a run of
+    steps at once, cut short here), python-can's writer only for the log's first frame."""
+    import can
+
+    from gateway.files.logs import asc_out
+    from gateway.tools import replay_columnar
+
+    monkeypatch.setattr(replay_columnar, "MAX_STEPS", 7)
+    calls = _flushes(monkeypatch)
+    seen = []
+    real = can.ASCWriter.on_message_received
+
+    def one(self, msg):
+        if not isinstance(self, asc_out._Probe):  # not the probe of a line's shape
+            seen.append(msg)
+        real(self, msg)
+
+    log = simulated("spike", suffix)
+    s = both(log, tmp_path, fmt="asc")
+    assert s.path == "columnar" and calls and max(calls) == 7
+    monkeypatch.setattr(can.ASCWriter, "on_message_received", one)
+    s = replay(load(BENCH_YAML), read_logs([log]), tmp_path / "again", log_names=[log],
+               fmt="asc", progress=False)  # fmt: skip
+    assert s.path == "columnar" and s.frames_out > 0
+    assert len(seen) == 1
 
 
 @pytest.mark.parametrize("fmt", ["log", "blf", "asc"])

@@ -176,7 +176,8 @@ def why_not_later(pipeline: Any, writer: Any) -> str | None:
     be encoded frame by frame (:meth:`Pipeline.can_encode_later`)."""
     from gateway.files.logs import write as _write
 
-    if writer.fmt not in ("blf", "log") or (writer.fmt == "blf" and not _write._FAST_BLF):
+    fast = {"blf": _write._FAST_BLF, "log": True, "asc": asc_out.takes(writer._writer)}
+    if not fast.get(writer.fmt, False):
         return f"the output log format {writer.fmt}"
     messages = [*pipeline.output_messages, *(e.message for e in pipeline.status_encoders)]
     for m in messages:
@@ -344,6 +345,8 @@ class _BulkWriter:
         first frame of the log goes through the writer: it writes the header and sets the
         start the times are relative to."""
         aw = self.w._writer
+        if hi <= lo:
+            return
         if not aw.header_written:
             self._per_frame(frames, lo, lo + 1)
             lo += 1
@@ -507,6 +510,8 @@ class _ChunkOutputs:
             status = [enc.encode_many([v for _, v in self.due]) for enc in self.status]
             if self.out.fmt == "blf":
                 self._blf(n, payloads, status)
+            elif self.out.fmt == "asc":
+                self._asc(n, payloads, status)
             else:
                 self._candump(n, payloads, status)
         else:
@@ -526,45 +531,66 @@ class _ChunkOutputs:
         np.cumsum(counts, out=starts[1:])
         return counts, starts, due
 
+    def _frames(self, n: int, payloads: list[np.ndarray], status: list[np.ndarray]) -> Frames:
+        """The steps' frames in the order they are written (each step's outputs, then its
+        status frames when due), sent (not Rx), at the step's time on its channel."""
+        counts, starts, due = self._counts(n)
+        total = int(starts[-1])
+        step_of = np.repeat(np.arange(n), counts)
+        names = list(dict.fromkeys(self.channels))
+        index = {c: i for i, c in enumerate(names)}
+        channel = np.array([index[c] for c in self.channels], np.int32)[step_of]
+        can_id = np.zeros(total, np.uint32)
+        flags = np.zeros(total, np.uint8)
+        size = np.zeros(total, np.int16)
+        data = np.zeros((total, 8), np.uint8)
+        groups = [(starts[:n] + v, m, p) for v, (m, p) in enumerate(zip(self.msgs, payloads))]
+        groups += [(starts[due] + len(self.msgs) + s, enc.message, p)
+                   for s, (enc, p) in enumerate(zip(self.status, status))]  # fmt: skip
+        for at, m, p in groups:
+            can_id[at] = m.frame_id
+            flags[at] = EXT if m.is_extended_frame else 0
+            size[at] = m.length
+            data[at, : m.length] = p
+        return Frames(self.t[:n][step_of], can_id, flags, size, size.copy(), data, channel, names)
+
+    def _steps(self, n: int, write: Callable[[int, int, int], None]) -> None:
+        """The pending input frames and the steps' frames in the order they came: for step
+        ``k``, ``write(k, a, b)`` writes rows ``a:b`` of :meth:`_frames`."""
+        starts = self._counts(n)[1]
+        for entry in self.pending:
+            if not isinstance(entry, int):
+                self.out.write(*entry)
+            else:
+                write(entry, int(starts[entry]), int(starts[entry + 1]))
+
     def _blf(self, n: int, payloads: list[np.ndarray], status: list[np.ndarray]) -> None:
-        """The steps' frames as the writer's 48-byte CAN_MESSAGE objects (as
-        :meth:`_BulkWriter._objects` builds the input frames'), written in order."""
+        """The steps' frames as the writer's 48-byte CAN_MESSAGE objects (those
+        :meth:`_BulkWriter._objects` builds of input frames), written in order."""
         out = self.out
         bw = out.w._writer
         if bw.start_timestamp is None:  # the first frame of the log sets it (as python-can)
             first = next(e for e in self.pending if not isinstance(e, int))
             assert not isinstance(first, int)
             bw.start_timestamp = int(float(first[0].t[first[1]]) * 1000) / 1000
-        counts, starts, due = self._counts(n)
-        total = int(starts[-1])
-        step_of = np.repeat(np.arange(n), counts)
-        rec = _blf_records(self.t[:n][step_of], bw.start_timestamp)
-        names = list(dict.fromkeys(self.channels))
-        chan = np.array([out._blf_channel(bw, c) for c in names], np.uint16)
-        index = {c: i for i, c in enumerate(names)}
-        rec["chan"] = chan[np.array([index[c] for c in self.channels], np.int64)[step_of]]
-        rec["flags"] = 1  # sent, not received
-        groups = [(starts[:n] + v, m, p) for v, (m, p) in enumerate(zip(self.msgs, payloads))]
-        groups += [(starts[due] + len(self.msgs) + s, enc.message, p)
-                   for s, (enc, p) in enumerate(zip(self.status, status))]  # fmt: skip
-        for at, m, p in groups:
-            rec["dlc"][at] = m.length
-            rec["id"][at] = m.frame_id | (0x80000000 if m.is_extended_frame else 0)
-            rec["data"][at, : m.length] = p
-        records = memoryview(rec.tobytes())
-        t = self.t
-        for entry in self.pending:
-            if not isinstance(entry, int):
-                out.write(*entry)
-                continue
-            a, b = int(starts[entry]), int(starts[entry + 1])
+        fr = self._frames(n, payloads, status)
+        records = memoryview(out._objects(fr, bw))
+
+        def write(k: int, a: int, b: int) -> None:
             bw._buffer.append(records[48 * a : 48 * b])
             bw._buffer_size += 48 * (b - a)
             bw.object_count += b - a
-            bw.stop_timestamp = float(t[entry])
+            bw.stop_timestamp = float(self.t[k])
             while bw._buffer_size >= bw.max_container_size:
                 bw._flush()
-        out.w.frames += total
+            out.w.frames += b - a
+
+        self._steps(n, write)
+
+    def _asc(self, n: int, payloads: list[np.ndarray], status: list[np.ndarray]) -> None:
+        """The steps' frames as python-can's ASC lines (:meth:`_BulkWriter._asc`), in order."""
+        fr = self._frames(n, payloads, status)
+        self._steps(n, lambda k, a, b: self.out._asc(fr, a, b))
 
     def _candump(self, n: int, payloads: list[np.ndarray], status: list[np.ndarray]) -> None:
         """The steps' frames as python-can's candump lines, written in order."""
