@@ -9,6 +9,7 @@ the same bytes, directly and through the replay's bulk writer in random runs.
 from __future__ import annotations
 
 import io
+import itertools
 
 import can
 import numpy as np
@@ -40,8 +41,9 @@ def message(draw: st.DrawFn) -> can.Message:
     common = {"timestamp": draw(offsets), "channel": draw(channels),
               "is_rx": draw(st.booleans())}  # fmt: skip
     if kind == "error":
+        data = draw(st.binary(min_size=8, max_size=8))
         return can.Message(is_error_frame=True, arbitration_id=draw(st.integers(0, 0x1FF)),
-                           dlc=8, data=draw(st.binary(min_size=8, max_size=8)), **common)  # fmt: skip
+                           dlc=8, data=data, **common)  # fmt: skip
     if kind == "remote":
         return can.Message(is_remote_frame=True, arbitration_id=ident, is_extended_id=ext,
                            dlc=draw(st.integers(0, 15)), **common)  # fmt: skip
@@ -114,7 +116,7 @@ def test_the_bulk_writer_writes_python_cans_asc_in_any_runs(tmp_path_factory, ms
         out = _BulkWriter(b)
         assert out.fast_asc
         bounds = sorted({0, len(msgs), *(c for c in cuts if c < len(msgs))})
-        for lo, hi in zip(bounds, bounds[1:], strict=False):
+        for lo, hi in itertools.pairwise(bounds):
             out.write(fr, lo, hi)
     assert b.frames == a.frames == len(msgs)
     assert (d / "b.asc").read_bytes() == (d / "a.asc").read_bytes()
