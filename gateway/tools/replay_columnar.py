@@ -10,9 +10,10 @@ schedule), the gateway's own frames left out before their time is looked at, or 
 
 The steps are the stepping core's own (:class:`gateway.core.stepper.Stepper`), at the
 same slot deadlines: for each deadline the frames before it are fed at once
-(:class:`ColumnarFeed`), written to the output log in bulk (BLF and candump: the bytes
-python-can's writers make, built with numpy or one format per frame; ASC through
-python-can's writer), then the slot is closed; a pause longer than ``max_gap`` is
+(:class:`ColumnarFeed`), written to the output log in bulk (the bytes python-can's
+writers make: BLF objects built with numpy, candump lines one format per frame, ASC
+lines built with numpy around the text python-can's writer gives each line shape,
+:mod:`gateway.files.logs.asc_out`), then the slot is closed; a pause longer than ``max_gap`` is
 crossed between two frames as :meth:`Stepper.run` crosses it. The outputs are byte for
 byte those of the per-frame path (tests/test_replay_columnar.py).
 """
@@ -171,9 +172,10 @@ class StepOutputs(NamedTuple):
 
 def why_not_later(pipeline: Any, writer: Any) -> str | None:
     """Why the outputs of this replay are encoded and written step by step (None: a chunk
-    of steps at once): an output log other than BLF (the fast writer) or candump, an
-    output or status frame that is CAN FD or longer than 8 bytes, or outputs that must
-    be encoded frame by frame (:meth:`Pipeline.can_encode_later`)."""
+    of steps at once): an output log other than BLF (the fast writer), ASC (its lines
+    from arrays) or candump, an output or status frame that is CAN FD or longer than 8
+    bytes, or outputs that must be encoded frame by frame
+    (:meth:`Pipeline.can_encode_later`)."""
     from gateway.files.logs import write as _write
 
     fast = {"blf": _write._FAST_BLF, "log": True, "asc": asc_out.takes(writer._writer)}
