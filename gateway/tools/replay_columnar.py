@@ -10,9 +10,10 @@ schedule), the gateway's own frames left out before their time is looked at, or 
 
 The steps are the stepping core's own (:class:`gateway.core.stepper.Stepper`), at the
 same slot deadlines: for each deadline the frames before it are fed at once
-(:class:`ColumnarFeed`), written to the output log in bulk (BLF and candump: the bytes
-python-can's writers make, built with numpy or one format per frame; ASC through
-python-can's writer), then the slot is closed; a pause longer than ``max_gap`` is
+(:class:`ColumnarFeed`), written to the output log in bulk (the bytes python-can's
+writers make: BLF objects built with numpy, candump lines one format per frame, ASC
+lines built with numpy around the text python-can's writer gives each line shape,
+:mod:`gateway.files.logs.asc_out`), then the slot is closed; a pause longer than ``max_gap`` is
 crossed between two frames as :meth:`Stepper.run` crosses it. The outputs are byte for
 byte those of the per-frame path (tests/test_replay_columnar.py).
 """
@@ -31,6 +32,7 @@ from can.util import channel2int
 
 from gateway.core.columnar import ColumnarFeed, unsupported
 from gateway.core.stepper import Gap
+from gateway.files.logs import asc_out
 from gateway.files.logs.bulk import ERROR, EXT, FD, REMOTE, RX, BulkSource, Frames
 from gateway.voter.roles import NOT_OUTPUTS, VOTER_ROLES
 
@@ -170,12 +172,14 @@ class StepOutputs(NamedTuple):
 
 def why_not_later(pipeline: Any, writer: Any) -> str | None:
     """Why the outputs of this replay are encoded and written step by step (None: a chunk
-    of steps at once): an output log other than BLF (the fast writer) or candump, an
-    output or status frame that is CAN FD or longer than 8 bytes, or outputs that must
-    be encoded frame by frame (:meth:`Pipeline.can_encode_later`)."""
+    of steps at once): an output log other than BLF (the fast writer), ASC (its lines
+    from arrays) or candump, an output or status frame that is CAN FD or longer than 8
+    bytes, or outputs that must be encoded frame by frame
+    (:meth:`Pipeline.can_encode_later`)."""
     from gateway.files.logs import write as _write
 
-    if writer.fmt not in ("blf", "log") or (writer.fmt == "blf" and not _write._FAST_BLF):
+    fast = {"blf": _write._FAST_BLF, "log": True, "asc": asc_out.takes(writer._writer)}
+    if not fast.get(writer.fmt, False):
         return f"the output log format {writer.fmt}"
     messages = [*pipeline.output_messages, *(e.message for e in pipeline.status_encoders)]
     for m in messages:
@@ -265,8 +269,10 @@ class _BulkWriter:
         self.w = writer
         self.fmt = writer.fmt
         self.fast_blf = self.fmt == "blf" and _write._FAST_BLF
+        self.fast_asc = self.fmt == "asc" and asc_out.takes(writer._writer)
         self._cached: Frames | None = None
         self._records = memoryview(b"")
+        self._lines: list[tuple[Frames, str, np.ndarray] | None] = [None, None]
 
     def write(self, chunk: Frames, lo: int, hi: int) -> None:
         if hi <= lo:
@@ -275,6 +281,8 @@ class _BulkWriter:
             self._blf(chunk, lo, hi)
         elif self.fmt == "log":
             self._candump(chunk, lo, hi)
+        elif self.fast_asc:
+            self._asc(chunk, lo, hi)
         else:
             self._per_frame(chunk, lo, hi)
 
@@ -332,6 +340,40 @@ class _BulkWriter:
     def _blf_channel(self, bw: Any, channel: Any) -> int:
         number = channel2int(channel)
         return int(bw.channel if number is None else number + 1)
+
+    def _asc(self, frames: Frames, lo: int, hi: int) -> None:
+        """python-can's ASC lines (``ASCWriter.on_message_received``), formatted for all of
+        ``frames`` at once (:func:`asc_out.asc_lines`) and written a range at a time. The
+        first frame of the log goes through the writer: it writes the header and sets the
+        start the times are relative to."""
+        aw = self.w._writer
+        if hi <= lo:
+            return
+        if not aw.header_written:
+            self._per_frame(frames, lo, lo + 1)
+            lo += 1
+            if lo == hi:
+                return
+        lines = self._asc_text(frames, aw)
+        if lines is None:
+            self._per_frame(frames, lo, hi)
+            return
+        text, at = lines
+        aw.file.write(text[at[lo] : at[hi]])
+        self.w.frames += hi - lo
+
+    def _asc_text(self, frames: Frames, aw: Any) -> tuple[str, np.ndarray] | None:
+        """The lines of ``frames`` and their offsets, kept for the two frame sets written
+        last (a chunk's input frames and a run of steps' frames alternate)."""
+        for entry in self._lines:
+            if entry is not None and entry[0] is frames:
+                self._lines = [entry, *(e for e in self._lines if e is not entry)]
+                return entry[1], entry[2]
+        lines = asc_out.asc_lines(frames, aw.started, aw.channel)
+        if lines is None:
+            return None
+        self._lines = [(frames, *lines), self._lines[0]]
+        return lines
 
     def _candump(self, chunk: Frames, lo: int, hi: int) -> None:
         """python-can's candump lines (``CanutilsLogWriter.on_message_received``)."""
@@ -470,6 +512,8 @@ class _ChunkOutputs:
             status = [enc.encode_many([v for _, v in self.due]) for enc in self.status]
             if self.out.fmt == "blf":
                 self._blf(n, payloads, status)
+            elif self.out.fmt == "asc":
+                self._asc(n, payloads, status)
             else:
                 self._candump(n, payloads, status)
         else:
@@ -489,45 +533,66 @@ class _ChunkOutputs:
         np.cumsum(counts, out=starts[1:])
         return counts, starts, due
 
+    def _frames(self, n: int, payloads: list[np.ndarray], status: list[np.ndarray]) -> Frames:
+        """The steps' frames in the order they are written (each step's outputs, then its
+        status frames when due), sent (not Rx), at the step's time on its channel."""
+        counts, starts, due = self._counts(n)
+        total = int(starts[-1])
+        step_of = np.repeat(np.arange(n), counts)
+        names = list(dict.fromkeys(self.channels))
+        index = {c: i for i, c in enumerate(names)}
+        channel = np.array([index[c] for c in self.channels], np.int32)[step_of]
+        can_id = np.zeros(total, np.uint32)
+        flags = np.zeros(total, np.uint8)
+        size = np.zeros(total, np.int16)
+        data = np.zeros((total, 8), np.uint8)
+        groups = [(starts[:n] + v, m, p) for v, (m, p) in enumerate(zip(self.msgs, payloads))]
+        groups += [(starts[due] + len(self.msgs) + s, enc.message, p)
+                   for s, (enc, p) in enumerate(zip(self.status, status))]  # fmt: skip
+        for at, m, p in groups:
+            can_id[at] = m.frame_id
+            flags[at] = EXT if m.is_extended_frame else 0
+            size[at] = m.length
+            data[at, : m.length] = p
+        return Frames(self.t[:n][step_of], can_id, flags, size, size.copy(), data, channel, names)
+
+    def _steps(self, n: int, write: Callable[[int, int, int], None]) -> None:
+        """The pending input frames and the steps' frames in the order they came: for step
+        ``k``, ``write(k, a, b)`` writes rows ``a:b`` of :meth:`_frames`."""
+        starts = self._counts(n)[1]
+        for entry in self.pending:
+            if not isinstance(entry, int):
+                self.out.write(*entry)
+            else:
+                write(entry, int(starts[entry]), int(starts[entry + 1]))
+
     def _blf(self, n: int, payloads: list[np.ndarray], status: list[np.ndarray]) -> None:
-        """The steps' frames as the writer's 48-byte CAN_MESSAGE objects (as
-        :meth:`_BulkWriter._objects` builds the input frames'), written in order."""
+        """The steps' frames as the writer's 48-byte CAN_MESSAGE objects (those
+        :meth:`_BulkWriter._objects` builds of input frames), written in order."""
         out = self.out
         bw = out.w._writer
         if bw.start_timestamp is None:  # the first frame of the log sets it (as python-can)
             first = next(e for e in self.pending if not isinstance(e, int))
             assert not isinstance(first, int)
             bw.start_timestamp = int(float(first[0].t[first[1]]) * 1000) / 1000
-        counts, starts, due = self._counts(n)
-        total = int(starts[-1])
-        step_of = np.repeat(np.arange(n), counts)
-        rec = _blf_records(self.t[:n][step_of], bw.start_timestamp)
-        names = list(dict.fromkeys(self.channels))
-        chan = np.array([out._blf_channel(bw, c) for c in names], np.uint16)
-        index = {c: i for i, c in enumerate(names)}
-        rec["chan"] = chan[np.array([index[c] for c in self.channels], np.int64)[step_of]]
-        rec["flags"] = 1  # sent, not received
-        groups = [(starts[:n] + v, m, p) for v, (m, p) in enumerate(zip(self.msgs, payloads))]
-        groups += [(starts[due] + len(self.msgs) + s, enc.message, p)
-                   for s, (enc, p) in enumerate(zip(self.status, status))]  # fmt: skip
-        for at, m, p in groups:
-            rec["dlc"][at] = m.length
-            rec["id"][at] = m.frame_id | (0x80000000 if m.is_extended_frame else 0)
-            rec["data"][at, : m.length] = p
-        records = memoryview(rec.tobytes())
-        t = self.t
-        for entry in self.pending:
-            if not isinstance(entry, int):
-                out.write(*entry)
-                continue
-            a, b = int(starts[entry]), int(starts[entry + 1])
+        fr = self._frames(n, payloads, status)
+        records = memoryview(out._objects(fr, bw))
+
+        def write(k: int, a: int, b: int) -> None:
             bw._buffer.append(records[48 * a : 48 * b])
             bw._buffer_size += 48 * (b - a)
             bw.object_count += b - a
-            bw.stop_timestamp = float(t[entry])
+            bw.stop_timestamp = float(self.t[k])
             while bw._buffer_size >= bw.max_container_size:
                 bw._flush()
-        out.w.frames += total
+            out.w.frames += b - a
+
+        self._steps(n, write)
+
+    def _asc(self, n: int, payloads: list[np.ndarray], status: list[np.ndarray]) -> None:
+        """The steps' frames as python-can's ASC lines (:meth:`_BulkWriter._asc`), in order."""
+        fr = self._frames(n, payloads, status)
+        self._steps(n, lambda k, a, b: self.out._asc(fr, a, b))
 
     def _candump(self, n: int, payloads: list[np.ndarray], status: list[np.ndarray]) -> None:
         """The steps' frames as python-can's candump lines, written in order."""
