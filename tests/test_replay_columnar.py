@@ -237,14 +237,36 @@ def random_log(path, seed, drop, jitter, bad, seconds, pauses=(), own=0.0):
     suffix=st.sampled_from([".blf", ".log"]),
     fmt=st.sampled_from([None, "log", "blf", "asc"]),
     seconds=st.sampled_from([2.0, 4.0]),
+    few=st.sampled_from([None, 0, 10**6]),
 )
 def test_random_logs_replay_the_same_on_both_paths(
-    tmp_path_factory, seed, drop, jitter, bad, suffix, fmt, seconds
+    tmp_path_factory, seed, drop, jitter, bad, suffix, fmt, seconds, few
 ):
+    """``few``: a step's samples written one by one up to this many frames (0: never,
+    always the newest-sample search; None: the default)."""
+    from gateway.core import columnar
+
     d = tmp_path_factory.mktemp("rnd")
     log = random_log(d / f"r{suffix}", seed, drop, jitter, bad, seconds)
-    s = both(log, d, fmt=fmt)
+    saved = columnar.FEW
+    columnar.FEW = saved if few is None else few
+    try:
+        s = both(log, d, fmt=fmt)
+    finally:
+        columnar.FEW = saved
     assert s.path == "columnar"
+
+
+@pytest.mark.parametrize("few", [0, 10**6])
+def test_a_steps_samples_one_by_one_or_at_once_the_same(tmp_path, few, monkeypatch):
+    """Both ways of feeding a step's samples (one by one for a step of few frames, else
+    each lane's newest at once) give the per-frame path's outputs, on a log with drops,
+    jitter, steps back and bad frames."""
+    from gateway.core import columnar
+
+    monkeypatch.setattr(columnar, "FEW", few)
+    log = random_log(tmp_path / "f.blf", 11, 0.2, 0.009, 0.05, 4.0)
+    assert both(log, tmp_path).path == "columnar"
 
 
 def test_the_sweep_capture_takes_the_columnar_path_with_the_same_inputs(tmp_path):

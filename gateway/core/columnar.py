@@ -46,6 +46,11 @@ _ERRORF, _REMOTEF, _UNKNOWN, _BADLEN, _UNDECODABLE, _ACCEPTED, _BUSOFF, _RESTART
 _COUNTERS = ("error_frames", "remote", "unknown_id", "bad_length", "undecodable", "accepted",
              "bus_off", "restarted")  # fmt: skip
 
+#: a step of at most this many frames writes its samples one by one (:meth:`ColumnarFeed._few`):
+#: a few item writes cost less than the fixed numpy calls of the newest-sample search
+#: (measured on the sweep's log, 4 frames a step: 71 us a cycle at once, per-frame 52)
+FEW = 24
+
 
 def unsupported(pipeline: Pipeline, mode: str) -> str | None:
     """Why the columnar feed cannot replay this pipeline (None: it can)."""
@@ -160,6 +165,8 @@ class ColumnarFeed:
         self._counts = counts
         self._samples = self._lanes(v_lane, v_idx, v_val, np.float64)
         self._valids = self._lanes(q_lane, q_idx, q_val, np.bool_)
+        self._raw = (v_lane, v_idx, v_val, q_lane, q_idx, q_val)
+        self._frame_order: Any = None  # made at the first step of few frames (_few)
         # Reset levels: the frames where a source's level changes (and its first frame)
         calls = []
         for _k, source, idx, vals, variables in resets:
@@ -220,6 +227,47 @@ class ColumnarFeed:
         return sort_key, ix, val, lane_first
 
     # -- up to a step --------------------------------------------------------------------
+    def _by_frame(self, lanes: list[np.ndarray], idx: list[np.ndarray], vals: list[np.ndarray],
+                  dtype: Any) -> tuple[list[int], list[int], list[float], list[Any]]:  # fmt: skip
+        """Samples in frame order (a frame's own in the order :meth:`_lanes` keeps them):
+        each frame's first sample, then the lanes, times and values, as Python lists."""
+        if lanes:
+            lane = np.concatenate(lanes)
+            ix = np.concatenate(idx)
+            val = np.concatenate(vals).astype(dtype)
+        else:
+            lane, ix, val = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, dtype)
+        order = np.argsort(ix, kind="stable")
+        ix = ix[order]
+        first = np.searchsorted(ix, np.arange(self.t.shape[0] + 1))
+        return first.tolist(), lane[order].tolist(), self.t[ix].tolist(), val[order].tolist()
+
+    def _few(self, lo: int, hi: int) -> None:
+        """Values and validities of frames [lo, hi) written one by one, in frame order (the
+        last write of a lane is its newest sample, as :meth:`_newest` finds it): for a
+        step of few frames, item writes cost less than :meth:`_newest`'s numpy calls."""
+        if self._frame_order is None:
+            v_lane, v_idx, v_val, q_lane, q_idx, q_val = self._raw
+            self._frame_order = (self._by_frame(v_lane, v_idx, v_val, np.float64),
+                                 self._by_frame(q_lane, q_idx, q_val, np.bool_))  # fmt: skip
+        (first, lane, t, val), (q_first, q_lane, q_t, q_val) = self._frame_order
+        p = self.p
+        values, t_last, fresh = p._values_buf, p._t_last_buf, p._fresh_buf
+        n_fresh = 0
+        for k in range(first[lo], first[hi]):
+            j = lane[k]
+            values[j] = val[k]
+            t_last[j] = t[k]
+            if not fresh[j]:
+                fresh[j] = True
+                n_fresh += 1
+        p._n_fresh += n_fresh
+        validity, t_valid = p._validity_buf, p._t_valid_buf
+        for k in range(q_first[lo], q_first[hi]):
+            j = q_lane[k]
+            validity[j] = q_val[k]
+            t_valid[j] = q_t[k]
+
     def _newest(self, samples: tuple[np.ndarray, ...], lo: int, hi: int) -> Any:
         """(lanes, frame, value) of each lane's newest sample in frames [lo, hi), for the
         lanes that have one; None for none."""
@@ -235,14 +283,9 @@ class ColumnarFeed:
         src = at[new]
         return lanes[new], ix[src], val[src]
 
-    def apply(self, hi: int) -> None:
-        """Feed the chunk's frames from the last call's end to ``hi`` (exclusive)."""
-        lo = self._lo
-        if hi <= lo:
-            return
-        self._lo = hi
-        p = self.p
-        t = self.t
+    def _many(self, lo: int, hi: int) -> None:
+        """Values and validities of frames [lo, hi): each lane's newest sample, at once."""
+        p, t = self.p, self.t
         # values: the newest sample of each lane before hi, those after lo are fresh
         got = self._newest(self._samples, lo, hi)
         if got is not None:
@@ -258,6 +301,19 @@ class ColumnarFeed:
             j, frame, val = got
             p.validity.reshape(-1)[j] = val
             p.t_valid.reshape(-1)[j] = t[frame]
+
+    def apply(self, hi: int) -> None:
+        """Feed the chunk's frames from the last call's end to ``hi`` (exclusive)."""
+        lo = self._lo
+        if hi <= lo:
+            return
+        self._lo = hi
+        p = self.p
+        t = self.t
+        if hi - lo <= FEW:
+            self._few(lo, hi)
+        else:
+            self._many(lo, hi)
         # counters
         c = self._counts
         st = p.stats
