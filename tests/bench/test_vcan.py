@@ -815,17 +815,10 @@ class MonitorJson:
         self.proc = vk.Proc(argv, log=self.path, err=self.err, cwd=str(vk.ROOT))
         procs.append(self.proc)
         self.docs: list[dict] = []
-        self._offset, self._partial = 0, b""
+        self._tail = vk.Tail(self.path)
 
     def read(self) -> list[dict]:
-        with self.path.open("rb") as f:
-            f.seek(self._offset)
-            chunk = f.read()
-        self._offset += len(chunk)
-        data = self._partial + chunk
-        cut = data.rfind(b"\n") + 1
-        self._partial = data[cut:]
-        self.docs += [json.loads(line) for line in data[:cut].splitlines() if line.strip()]
+        self.docs += [json.loads(line) for line in self._tail.lines().splitlines() if line.strip()]
         return self.docs
 
     def wait(self, cap: vk.Capture, pred: Any, steps: int, what: str) -> dict:

@@ -341,6 +341,26 @@ def player(log: Path, tmp: Path, loop: bool = False, name: str = "player") -> Pr
     return Proc(argv, log=tmp / f"{name}.out")
 
 
+class Tail:
+    """The complete lines a growing file gained since the last call, each read once (on an
+    emulated CPU, re-reading a growing capture would take the daemon's time)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._offset = 0
+        self._partial = b""
+
+    def lines(self) -> bytes:
+        with self.path.open("rb") as f:
+            f.seek(self._offset)
+            chunk = f.read()
+        self._offset += len(chunk)
+        data = self._partial + chunk
+        cut = data.rfind(b"\n") + 1
+        self._partial = data[cut:]
+        return data[:cut]
+
+
 @dataclass(frozen=True)
 class Frame:
     t: float  # candump's timestamp: the kernel's receive time, wall clock
@@ -365,19 +385,11 @@ class Capture(Proc):
         specs = [i + (f",{filters}" if filters else "") for i in self.ifaces]
         super().__init__(["candump", "-L", "-D", *specs], log=self.path)
         self._seen: list[Frame] = []
-        self._offset = 0
-        self._partial = b""
+        self._tail = Tail(self.path)
         time.sleep(0.3)  # candump binds before the test sends anything
 
     def frames(self) -> list[Frame]:
-        with self.path.open("rb") as f:
-            f.seek(self._offset)
-            chunk = f.read()
-        self._offset += len(chunk)
-        data = self._partial + chunk
-        cut = data.rfind(b"\n") + 1
-        self._partial = data[cut:]
-        self._seen.extend(parse_log(data[:cut].decode()))
+        self._seen.extend(parse_log(self._tail.lines().decode()))
         return self._seen
 
     def wait_for(
