@@ -269,9 +269,24 @@ def test_live_equals_replay_in_timer_mode_within_one_cycle(
     ev_live, ev_off = vk.events(config, db, live), vk.events(config, db, offline)
     names = sorted({name for _, name, _ in ev_live + ev_off})
     assert len(ev_off) > 40  # the scenario's events, on all three variables' signals
+    bs = vk.beats(db, paper_timer["frames"])
+    vk.judge(bs, "timer mode's steps against the replay")
+    late, backlog = bs[-1].late - bs[0].late, bs[-1].backlog - bs[0].backlog
     for name in names:  # per signal: two events one step apart may swap across signals
         a = [(k, v) for k, n, v in ev_live if n == name]
         b = [(k, v) for k, n, v in ev_off if n == name]
+        same = [v for _, v in a] == [v for _, v in b] and all(
+            abs(x[0] - y[0]) <= 1 for x, y in zip(a, b, strict=True)
+        )
+        if not same and (late or backlog):
+            # a step woken late drains the bus only up to its deadline: frames received
+            # before it are voted a slot later than their capture times say, and a lane's
+            # value can then differ for a step, not only shift (seen beside a host hog)
+            raise AssertionError(
+                f"cannot judge {name} live against the replay within one step: the daemon "
+                f"woke late {late} times and ended {backlog} cycles with a backlog in the "
+                "run (QV_LateCycles, QV_BacklogCycles)"
+            )
         assert [v for _, v in a] == [v for _, v in b], name
         assert all(abs(x[0] - y[0]) <= 1 for x, y in zip(a, b, strict=True)), (name, a, b)
 
