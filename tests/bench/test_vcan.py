@@ -334,6 +334,14 @@ def test_live_equals_replay_in_frame_mode_exactly(cfg: tuple[Any, Any], tmp_path
             f"{bs[-1].skipped - bs[0].skipped} deadlines in the scenario (QV_SkippedDeadlines)"
         )
     assert len(live) - k0 >= 0.9 * 25 * vk.RATE_HZ, (len(live), k0)
+    late, backlog = bs[-1].late - bs[0].late, bs[-1].backlog - bs[0].backlog
+    if live[k0:] != offline[k0:] and (late or backlog):
+        # as in timer mode: a step woken late drains only up to its deadline
+        raise AssertionError(
+            f"cannot judge frame mode's steps against the replay exactly: the daemon woke "
+            f"late {late} times and ended {backlog} cycles with a backlog in the scenario "
+            "(QV_LateCycles, QV_BacklogCycles)"
+        )
     assert live[k0:] == offline[k0:]
     assert "frame mode" in daemon.text()
 
