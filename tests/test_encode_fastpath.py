@@ -76,11 +76,13 @@ def test_array_packer_equals_cantools_on_random_layouts(layout: Any, data: Any) 
     picked = data.draw(st.lists(st.booleans(), min_size=len(every), max_size=len(every)))
     names = [n for n, p in zip(every, picked, strict=True) if p] or every[:1]
     const = {n: data.draw(st.integers(*_raw_range(message, n))) for n in every if n not in names}
+    if any(s.length > 62 for s in message.signals):  # raws beyond int64: never packed
+        assert _fastpath.array_packer(message, names, const) is None
+        return
     rows = _rows(message, names, data, data.draw(st.integers(1, 20)))
     taken = _check_packer(message, names, const, rows)
-    wide = any(s.length > 62 for s in message.signals)
     # every layout of integers it can take is taken
-    assert taken or overlaps or wide or message.length > 8, message.signals
+    assert taken or overlaps or message.length > 8, message.signals
 
 
 @pytest.mark.parametrize("path", DBC_FILES, ids=lambda p: p.name)
