@@ -654,6 +654,10 @@ def test_flood_of_a_watched_id(cfg: tuple[Any, Any], tmp_path: Path) -> None:
     # which ends an episode), each with its counts of cycles with a backlog and frames shed
     starts = run["log"].count("more input than a cycle can decode")
     ends = [e.detail for e in read_events(run["record"]) if e.kind == "overload_end"]
+    if starts == 0 and not ends:  # a quiet guest decoded the whole flood: none to shed
+        health = vk.decode(cfg[1], run["frames"], "QV_Health")
+        assert health and health[-1][1]["QV_FramesShed"] == 0, health[-1:]
+        return
     assert starts >= 1 and len(ends) in (starts, starts - 1), (starts, ends, run["log"])
     counts = [re.search(r"(\d+) cycles with a backlog, (\d+) frames shed", e) for e in ends]
     assert ends and all(counts), ends
