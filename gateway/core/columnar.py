@@ -64,6 +64,14 @@ def unsupported(pipeline: Pipeline, mode: str) -> str | None:
     return None
 
 
+def _joined(lanes: list[np.ndarray], idx: list[np.ndarray], vals: list[np.ndarray],
+            dtype: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """A chunk's samples per route field joined: lanes, frame indices, values."""
+    if not lanes:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, dtype)
+    return np.concatenate(lanes), np.concatenate(idx), np.concatenate(vals).astype(dtype)
+
+
 @dataclass
 class _Route:
     key: int
@@ -211,14 +219,7 @@ class ColumnarFeed:
                dtype: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
         """Samples sorted by (lane, frame): their sort keys, frame indices, values, and each
         lane's first position."""
-        if lanes:
-            lane = np.concatenate(lanes)
-            ix = np.concatenate(idx)
-            val = np.concatenate(vals).astype(dtype)
-        else:
-            lane = np.zeros(0, np.int64)
-            ix = np.zeros(0, np.int64)
-            val = np.zeros(0, dtype)
+        lane, ix, val = _joined(lanes, idx, vals, dtype)
         n = self.t.shape[0] + 1
         sort_key = lane * n + ix
         order = np.argsort(sort_key, kind="stable")
@@ -231,12 +232,7 @@ class ColumnarFeed:
                   dtype: Any) -> tuple[list[int], list[int], list[float], list[Any]]:  # fmt: skip
         """Samples in frame order (a frame's own in the order :meth:`_lanes` keeps them):
         each frame's first sample, then the lanes, times and values, as Python lists."""
-        if lanes:
-            lane = np.concatenate(lanes)
-            ix = np.concatenate(idx)
-            val = np.concatenate(vals).astype(dtype)
-        else:
-            lane, ix, val = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, dtype)
+        lane, ix, val = _joined(lanes, idx, vals, dtype)
         order = np.argsort(ix, kind="stable")
         ix = ix[order]
         first = np.searchsorted(ix, np.arange(self.t.shape[0] + 1))
