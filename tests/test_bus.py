@@ -299,3 +299,122 @@ def test_is_gone() -> None:
     lost = can.CanOperationError("failed to send via socket")
     lost.__cause__ = OSError(101, "Network is unreachable")
     assert is_gone(lost)
+
+
+def stamped(i: int, age: float) -> can.Message:
+    """A frame the kernel received ``age`` seconds ago (its wall-clock receive stamp)."""
+    m = msg(i)
+    m.timestamp = time.time() - age
+    return m
+
+
+def queue_stamped(ch: str, frames: list[tuple[int, float]]) -> can.BusABC:
+    tx = vbus(ch, preserve_timestamps=True)
+    for i, age in frames:
+        tx.send(stamped(i, age))
+    return tx  # the virtual bus queues at once, in the sender's thread
+
+
+def test_a_late_wake_up_still_takes_the_frames_received_before_the_deadline() -> None:
+    # the loop woke 5 ms after its deadline: two frames came in before the deadline
+    # (10 and 8 ms ago) and belong to that slot, as a replay of the bus's candump
+    # would vote them; the one 2 ms ago is the next slot's, held back, not lost
+    # (on the monotonic clock: the stamps' ages grow as the deadline's does)
+    ch = channel()
+    gw = GatewayBus(lambda: vbus(ch), name="test")
+    gw.late_take_s = 60.0  # a slow machine's scheduling never ends the take here
+    deadline = time.monotonic() - 0.005
+    tx = queue_stamped(ch, [(0x101, 0.010), (0x102, 0.008), (0x103, 0.002), (0x104, 0.001)])
+    out: list[tuple[can.Message, float]] = []
+    assert gw.take_late(deadline, sink(out)) == 2
+    assert [m.arbitration_id for m, _ in out] == [0x101, 0x102]
+    assert gw.holding and gw.stats.taken_late == 2 and gw.stats.backlog_slots == 0
+    assert gw.take_late(deadline, sink(out)) == 0  # once per deadline
+    nxt: list[tuple[can.Message, float]] = []
+    assert gw.wait(time.monotonic() + 0.1, sink(nxt)) == 2  # the held frame first, then the queue
+    assert [m.arbitration_id for m, _ in nxt] == [0x103, 0x104] and not gw.holding
+    gw.shutdown()
+    tx.shutdown()
+
+
+def test_taking_late_frames_is_bounded_and_the_rest_is_a_backlog_to_shed() -> None:
+    # a flood received before the deadline: taken for at most late_take_s past it,
+    # then the slot steps; what is left is counted as a backlog (the loop sheds it)
+    ch = channel()
+    clock = FakeClock()
+    gw = GatewayBus(lambda: vbus(ch), name="test", clock=clock)
+    gw.late_take_s = 0.0035
+    tx = queue_stamped(ch, [(0x100 + i, 0.5 - i * 0.001) for i in range(20)])
+    seen: list[int] = []
+
+    def slow_sink(m: can.Message, t: float) -> None:
+        seen.append(m.arbitration_id)
+        clock.t += 0.001  # each frame costs a millisecond
+
+    assert gw.take_late(clock.t, slow_sink) == 4
+    assert seen == [0x100, 0x101, 0x102, 0x103]
+    assert gw.stats.backlog_slots == 1 and gw.stats.taken_late == 4 and not gw.holding
+    fed: list[tuple[can.Message, float]] = []
+    assert gw.shed(clock.t + 1.0, 0.1, sink(fed)) == 16  # all of them stale
+    gw.shutdown()
+    tx.shutdown()
+
+
+def test_a_frame_without_a_receive_stamp_is_not_known_early_and_is_held() -> None:
+    ch = channel()
+    clock = FakeClock()
+    gw = GatewayBus(lambda: vbus(ch), name="test", clock=clock)
+    gw.late_take_s = 0.05
+    tx = vbus(ch, preserve_timestamps=True)
+    unstamped = msg(0x111)
+    unstamped.timestamp = 0.0
+    tx.send(unstamped)
+    tx.send(stamped(0x112, 10.0))  # behind it in the queue: waits with it
+    out: list[tuple[can.Message, float]] = []
+    assert gw.take_late(clock.t, sink(out)) == 0 and gw.holding
+    assert gw.shed(clock.t + 1.0, 0.1, sink(out)) == 0  # a held frame is fresh: nothing shed
+    assert [m.arbitration_id for m, _ in out] == [0x111]
+    gw.shutdown()
+    tx.shutdown()
+
+
+def test_without_a_late_take_the_drain_stops_at_its_deadline_as_before() -> None:
+    # late_take_s = 0 (the monitor, a calibration): nothing is taken past the deadline
+    ch = channel()
+    clock = FakeClock()
+    gw = GatewayBus(lambda: vbus(ch), name="test", clock=clock)
+    tx = queue_stamped(ch, [(0x101, 0.010), (0x102, 0.008)])
+    out: list[tuple[can.Message, float]] = []
+    assert gw.drain(sink(out), until=clock.t - 0.005) == 0
+    assert out == [] and gw.stats.backlog_slots == 1 and gw.stats.taken_late == 0
+    gw.shutdown()
+    tx.shutdown()
+
+
+def test_two_buses_a_frame_held_on_one_is_handed_on_without_waiting_for_new_ones() -> None:
+    # bus b held a frame back for the next slot; nothing new comes on either bus:
+    # the next wait hands it on at once (tagged with its bus), not at the deadline
+    from gateway.canbus.busset import BusSet
+
+    chans = [channel(), channel()]
+    gws = [GatewayBus(lambda c=c: vbus(c), name=c) for c in chans]  # type: ignore[misc]
+    buses = BusSet(gws, ["a", "b"])
+    buses.set_late_take(60.0)
+    deadline = time.monotonic() - 0.005
+    tx = queue_stamped(chans[1], [(0x201, 0.010), (0x202, 0.001)])
+    reader = gws[1].bus
+    until = time.monotonic() + 10.0  # the reader thread moves them to its queue
+    while getattr(reader, "received", 0) < 2 and time.monotonic() < until:
+        time.sleep(0.005)
+    got: list[tuple[str, int]] = []
+
+    def put(m: can.Message, t: float) -> None:
+        got.append((str(m.channel), m.arbitration_id))
+
+    assert buses.take_late(deadline, put) == 1 and gws[1].holding
+    assert got == [("b", 0x201)]
+    t0 = time.monotonic()
+    assert buses.wait(t0 + 5.0, put) == 1
+    assert got[-1] == ("b", 0x202) and time.monotonic() - t0 < 2.0
+    buses.shutdown()
+    tx.shutdown()

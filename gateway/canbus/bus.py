@@ -10,7 +10,12 @@ interface has none, so there the wait is ``recv(remaining time)``.
 
 Draining is bounded by the deadline: frames are handed on while the slot has
 time, and a wait returns at its deadline even with frames still queued, so the
-loop steps on its grid whatever arrives. What is still queued then is the
+loop steps on its grid whatever arrives. A frame belongs to the slot in which
+the kernel received it, not the one in which the loop got round to it: after a
+late wake-up, :meth:`GatewayBus.take_late` still hands on the frames stamped
+before the deadline (for at most ``late_take_s`` past it), and holds back the
+first one stamped after it for the next slot, so a starved loop votes what a
+replay of a candump of the same bus votes. What is still queued then is the
 caller's to :meth:`GatewayBus.shed` (read and dropped without decoding, within a
 time budget, and counted); the kernel's receive queue bounds the rest.
 
@@ -122,8 +127,9 @@ class BusStats:
     reconnects: int = 0  # outages ended: the interface is back and carries frames
     reconnect_failures: int = 0  # reopen attempts that failed or did not last
     link_down_polls: int = 0  # looks at a socketcan link that was still down
-    backlog_slots: int = 0  # waits that returned at their deadline with frames still queued
+    backlog_slots: int = 0  # slots ended with frames received before the deadline still queued
     shed: int = 0  # frames read and dropped undecoded (see GatewayBus.shed)
+    taken_late: int = 0  # frames received before a deadline, taken after it (GatewayBus.take_late)
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -336,6 +342,13 @@ class GatewayBus:
         self._outage_since = 0.0
         self._next_attempt = 0.0
         self._closed = False
+        # clock seconds per real second: a frame's kernel stamp is on the wall clock
+        self._speed = clock.speed if isinstance(clock, Clock) else 1.0
+        #: how long past a deadline :meth:`take_late` may still take frames received
+        #: before it (clock seconds; the loop sets a quarter period; 0: not at all)
+        self.late_take_s = 0.0
+        self._held: can.Message | None = None  # taken off the bus, due in the next slot
+        self._late_for = -math.inf  # the deadline take_late last finished with
 
     @classmethod
     def open(
@@ -523,12 +536,67 @@ class GatewayBus:
     def drain(self, sink: Sink, until: float = math.inf, limit: int = 100_000) -> int:
         """Hand the frames already queued (``recv(0)``) to ``sink(msg, arrival time)``.
 
-        Stops when the queue is empty, at ``until`` on the bus's clock, or after
-        ``limit`` frames; a drain cut short by ``until`` with frames still queued
-        counts a ``backlog_slots``.
+        Stops when the queue is empty or after ``limit`` frames; at ``until`` on the
+        bus's clock it goes on with :meth:`take_late` (the frames received before
+        ``until``, within ``late_take_s``), which counts a ``backlog_slots`` if frames
+        received before ``until`` are still queued when it has to stop.
         """
-        n = 0
+        n = self._give_held(sink)
         while self.bus is not None and n < limit:
+            now = self.clock()
+            if now >= until:
+                return n + self.take_late(until, sink, limit - n)
+            msg = self._recv(0.0)
+            if msg is None:
+                break
+            sink(msg, self.clock())
+            n += 1
+        return n
+
+    @property
+    def holding(self) -> bool:
+        """A frame is held back for the next slot (:meth:`take_late`): it is ready now."""
+        return self._held is not None
+
+    def _give_held(self, sink: Sink) -> int:
+        msg = self._held
+        if msg is None:
+            return 0
+        self._held = None
+        sink(msg, self.clock())
+        return 1
+
+    def _received_before(self, msg: can.Message, deadline: float, now: float) -> bool:
+        """Did the kernel receive ``msg`` before ``deadline`` (both on the bus's clock)?
+
+        The receive stamp is on the wall clock (SocketCAN's ``SO_TIMESTAMP``, the
+        virtual bus's send time): its age on the wall clock, scaled to the bus's
+        clock, is subtracted from ``now``. A frame without a stamp, or stamped in
+        the future (a wall clock stepped back), is not known to be early: not before.
+        """
+        stamp = msg.timestamp
+        if not stamp:
+            return False
+        age = time.time() - stamp
+        return age >= 0.0 and now - age * self._speed < deadline
+
+    def take_late(self, deadline: float, sink: Sink, limit: int = 100_000) -> int:
+        """The frames the kernel received before ``deadline`` that are still queued
+        after it (a late wake-up, a slow drain): hand them on, for the slot they
+        belong to.
+
+        Goes on until ``deadline + late_take_s`` on the bus's clock at most (a
+        flood cannot hold the loop: what is left is a ``backlog_slots``, for
+        :meth:`shed`), or ``limit`` frames. The first frame received at or after
+        ``deadline`` is held back, and handed on first by the next drain, wait or
+        shed. Once per deadline: a second call for the same one hands nothing on.
+        Counted in ``stats.taken_late``; returns the frames handed on.
+        """
+        if self._held is not None or self.bus is None or self._late_for >= deadline:
+            return 0  # a frame held back is after the deadline, and so is all behind it
+        until = deadline + self.late_take_s
+        n = 0
+        while n < limit:
             now = self.clock()
             if now >= until:
                 if self.queued():
@@ -537,8 +605,16 @@ class GatewayBus:
             msg = self._recv(0.0)
             if msg is None:
                 break
+            if not self._received_before(msg, deadline, now):
+                self._held = msg
+                break
             sink(msg, self.clock())
             n += 1
+        else:
+            self.stats.taken_late += n
+            return n  # the limit: the caller's next turn goes on for the same deadline
+        self.stats.taken_late += n
+        self._late_for = deadline
         return n
 
     def shed(self, until: float, older_than_s: float, sink: Sink) -> int:
@@ -550,8 +626,12 @@ class GatewayBus:
         is older than a newer sample behind it, and dropping it costs less than
         decoding it. The first frame younger than that goes to ``sink`` and ends
         the shedding, so sensors that merely arrive at a deadline lose nothing.
-        Stops at ``until`` on the bus's clock. Counted in ``stats.shed``.
+        Stops at ``until`` on the bus's clock. Counted in ``stats.shed``. A frame
+        held back by :meth:`take_late` is fresh (received after the deadline, and
+        so is everything behind it): it is handed on, and nothing is shed.
         """
+        if self._give_held(sink):
+            return 0
         n = 0
         while self.bus is not None and self.clock() < until:
             msg = self._recv(0.0)
@@ -580,6 +660,8 @@ class GatewayBus:
         caller's business, see :meth:`maybe_reconnect`). Returns the number of
         frames handed on.
         """
+        if self._held is not None:  # the first frame of this slot is already off the bus
+            return self.drain(sink, until=deadline)
         remaining = self._real_seconds(deadline - self.clock())
         if self.bus is None:
             if remaining > 0:
@@ -599,7 +681,11 @@ class GatewayBus:
         msg = self._recv(max(remaining, 0.0))
         if msg is None:
             return 0
-        sink(msg, self.clock())
+        now = self.clock()
+        if now >= deadline and not self._received_before(msg, deadline, now):
+            self._held = msg  # came in after the deadline, while the wait was timing out
+            return 0
+        sink(msg, now)
         return 1 + self.drain(sink, until=deadline)
 
     # -- send -------------------------------------------------------------------

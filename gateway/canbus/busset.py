@@ -214,8 +214,10 @@ class BusSet:
             if remaining > 0:
                 time.sleep(remaining)
             return 0
-        try:
-            ready, _, _ = select.select(list(fds), [], [], max(remaining, 0.0))
+        held = [fd for fd, i in fds.items() if self.buses[i].holding]
+        try:  # a frame held back from the last slot is ready now: no wait for it
+            ready, _, _ = select.select(list(fds), [], [], 0.0 if held else max(remaining, 0.0))
+            ready = list(dict.fromkeys([*held, *ready]))
         except (OSError, ValueError):  # a descriptor closed under us: find which
             ready = [fd for fd in fds if not _fd_ok(fd)]
             for fd in ready:
@@ -232,6 +234,29 @@ class BusSet:
                     after.append(i)
             turn = after
         return n
+
+    def take_late(self, deadline: float, sink: Sink) -> int:
+        """Every bus's frames received before ``deadline`` and still queued after it
+        (:meth:`GatewayBus.take_late`), in turns of :data:`TURN` as :meth:`wait` drains."""
+        if not self.multi:
+            return self.buses[0].take_late(deadline, sink)
+        tags = self._tags(sink)
+        turn = list(range(len(self.buses)))
+        n = 0
+        while turn:
+            after = []
+            for i in turn:
+                got = self.buses[i].take_late(deadline, tags[i], limit=TURN)
+                n += got
+                if got == TURN:
+                    after.append(i)
+            turn = after
+        return n
+
+    def set_late_take(self, seconds: float) -> None:
+        """How long past a deadline the buses may still take frames received before it."""
+        for b in self.buses:
+            b.late_take_s = seconds
 
     def shed(self, i: int, until: float, older_than_s: float, sink: Sink) -> int:
         """Drop bus ``i``'s stale queued frames (:meth:`GatewayBus.shed`), that bus alone."""

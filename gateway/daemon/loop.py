@@ -8,6 +8,11 @@ business. This shell adds what needs a real clock and real I/O:
   bus's blocking ``recv``: no polling sleep), each frame handed to the stepper
   with the time it was taken off the bus; deadlines are absolute
   (``next += period``, never ``sleep(period)``), so the grid never drifts;
+* a frame is voted in the slot in which the kernel received it: after a late
+  wake-up the frames stamped before the deadline are still taken for its slot
+  (for at most a quarter period past it), the first stamped after it is held
+  for the next one, so that a starved loop votes what a replay of a candump of
+  the bus votes (counted in the bus counter ``taken_late``);
 * overload: the wait hands frames on only until the deadline, so the step is
   on time whatever arrives; after a slot that stepped with frames still queued,
   the stale ones (older than a period) are dropped undecoded (within a quarter
@@ -79,6 +84,10 @@ RELOAD_SWITCH_INTERVAL_S = 0.0005
 HANDOVER_SHARE = 0.25
 #: the time left in a slot a swap needs before the first one is measured
 SWAP_RESERVE_S = 0.001
+
+#: after a late wake-up, frames received before the deadline are still taken for its slot
+#: for at most this fraction of a period past it (then: a backlog, shed after the step)
+LATE_TAKE_SHARE = 0.25
 
 #: how many per-cycle samples (lateness, latency, cpu) the statistics keep
 SAMPLE_WINDOW = 1 << 17
@@ -255,6 +264,7 @@ class Loop:
         start = now_of()
         self.started_at = start
         stepper.start(start)
+        bus.set_late_take(self.settings.period_s * LATE_TAKE_SHARE)
         end = math.inf if duration is None else start + duration
         newest = [-math.inf]  # arrival time of the newest frame fed
 
@@ -279,6 +289,9 @@ class Loop:
                 while now < deadline:
                     bus.wait(deadline, sink)
                     now = now_of()
+                # a late wake-up: the frames received before the deadline are still this
+                # slot's (as in a replay of the bus's candump); the first after it is held
+                bus.take_late(deadline, sink)
                 lateness = now - deadline
                 stats.lateness_s.append(lateness)
                 if lateness > stats.max_lateness_s:
@@ -579,6 +592,7 @@ class Loop:
         self.stats.reloads += 1
         if self.settings.rate_hz != old_rate:
             self._start_rate_check(now)
+            self.bus.set_late_take(self.settings.period_s * LATE_TAKE_SHARE)
         if self.reloader is not None:
             self.reloader.bounds(new.config.reload.timeout_s, new.config.reload.memory_mb)
         if new.config.bus != old_bus:
