@@ -418,3 +418,18 @@ def test_two_buses_a_frame_held_on_one_is_handed_on_without_waiting_for_new_ones
     assert got[-1] == ("b", 0x202) and time.monotonic() - t0 < 2.0
     buses.shutdown()
     tx.shutdown()
+
+
+def test_a_wake_up_later_than_the_take_bound_still_has_its_time_to_take() -> None:
+    # woke 100 ms after the deadline, with a 50 ms bound: the bound runs from the
+    # wake-up, so the frames received before the deadline are still taken
+    ch = channel()
+    clock = FakeClock()
+    gw = GatewayBus(lambda: vbus(ch), name="test", clock=clock)
+    gw.late_take_s = 0.05
+    tx = queue_stamped(ch, [(0x101, 0.5), (0x102, 0.4)])
+    out: list[tuple[can.Message, float]] = []
+    assert gw.take_late(clock.t - 0.1, sink(out)) == 2
+    assert gw.stats.backlog_slots == 0
+    gw.shutdown()
+    tx.shutdown()

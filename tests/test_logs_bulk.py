@@ -565,3 +565,31 @@ def test_random_frames_through_asc_writer_read_as_python_can_reads_them(
         for m in sorted(msgs, key=lambda m: m.timestamp):
             w.on_message_received(m)
     assert len(check_asc(path)) == len(msgs)
+
+
+def _frames(start: int, n: int) -> Frames:
+    return Frames.from_messages(
+        [can.Message(timestamp=float(start + i), arbitration_id=start + i, data=[i & 0xFF])
+         for i in range(n)]
+    )  # fmt: skip
+
+
+def test_small_reader_chunks_are_joined_and_an_error_keeps_what_was_read() -> None:
+    # a BLF container holds a few thousand frames: joined to a chunk of CHUNK at least,
+    # in order; a reader error comes after the frames read before it, none lost
+    def parts(fail: bool):  # type: ignore[no-untyped-def]
+        yield _frames(0, 3)
+        yield _frames(3, 3)
+        yield _frames(6, 3)
+        if fail:
+            raise InputError("x.blf: corrupt container at byte 1234")
+        yield _frames(9, 2)
+
+    got = list(bulk_mod._coalesced(parts(False), size=5))
+    assert [len(c) for c in got] == [6, 5]
+    assert np.concatenate([c.t for c in got]).tolist() == [float(i) for i in range(11)]
+    seen: list[Frames] = []
+    with pytest.raises(InputError, match="byte 1234"):
+        for chunk in bulk_mod._coalesced(parts(True), size=5):
+            seen.append(chunk)
+    assert [len(c) for c in seen] == [6, 3]

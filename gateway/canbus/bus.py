@@ -349,6 +349,7 @@ class GatewayBus:
         self.late_take_s = 0.0
         self._held: can.Message | None = None  # taken off the bus, due in the next slot
         self._late_for = -math.inf  # the deadline take_late last finished with
+        self._late_from = (-math.inf, -math.inf)  # a deadline, and when its take began
 
     @classmethod
     def open(
@@ -585,16 +586,19 @@ class GatewayBus:
         after it (a late wake-up, a slow drain): hand them on, for the slot they
         belong to.
 
-        Goes on until ``deadline + late_take_s`` on the bus's clock at most (a
-        flood cannot hold the loop: what is left is a ``backlog_slots``, for
-        :meth:`shed`), or ``limit`` frames. The first frame received at or after
-        ``deadline`` is held back, and handed on first by the next drain, wait or
-        shed. Once per deadline: a second call for the same one hands nothing on.
-        Counted in ``stats.taken_late``; returns the frames handed on.
+        Goes on for ``late_take_s`` on the bus's clock at most, from the deadline or
+        from the first call for it if that is later (a wake-up that came late still
+        has its time to take them; a flood cannot hold the loop: what is left is a
+        ``backlog_slots``, for :meth:`shed`), or ``limit`` frames. The first frame
+        received at or after ``deadline`` is held back, and handed on first by the
+        next drain, wait or shed. Once per deadline: a second call for the same one
+        hands nothing on. Counted in ``stats.taken_late``; returns the frames handed on.
         """
         if self._held is not None or self.bus is None or self._late_for >= deadline:
             return 0  # a frame held back is after the deadline, and so is all behind it
-        until = deadline + self.late_take_s
+        if self._late_from[0] != deadline:  # the first call for this deadline
+            self._late_from = (deadline, max(deadline, self.clock()))
+        until = self._late_from[1] + self.late_take_s
         n = 0
         while n < limit:
             now = self.clock()

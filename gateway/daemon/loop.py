@@ -265,6 +265,14 @@ class Loop:
         self.started_at = start
         stepper.start(start)
         bus.set_late_take(self.settings.period_s * LATE_TAKE_SHARE)
+        # the grid on the wall clock, the clock of the frames' receive stamps (candump's):
+        # which slot a captured frame was voted in is then a division, as the loop does it
+        wall = time.time() - self.clock.real_seconds(now_of() - start)
+        log.info(
+            "slot grid: slot 0 ends at %.6f on the wall clock, then one slot every %g s",
+            wall + self.clock.real_seconds(self.settings.period_s),
+            self.clock.real_seconds(self.settings.period_s),
+        )
         end = math.inf if duration is None else start + duration
         newest = [-math.inf]  # arrival time of the newest frame fed
 

@@ -258,7 +258,9 @@ def test_live_equals_replay_in_timer_mode_within_one_cycle(
     # voted, and goes into the next step. So: the same events, in the same order,
     # each at the same step or one step apart (the documented tolerance).
     config, db = cfg
-    live, offline = vk.replay(config, db, paper_timer["frames"])
+    live, offline = vk.replay(
+        config, db, paper_timer["frames"], grid=vk.grid_of(paper_timer["log"])
+    )
     assert len(live) == len(offline) > PAPER_S * vk.RATE_HZ
     # The same tolerance at the start: the daemon's first step may come before it has
     # read a variable's first frames (an emulated CPU decodes a burst slowly), which the
@@ -315,7 +317,7 @@ def test_live_equals_replay_in_frame_mode_exactly(cfg: tuple[Any, Any], tmp_path
         play.proc.wait(PLAYER_HANG_S)
         daemon.stop()  # before the sensors' silence reaches a timeout: no timing at the edge
         frames = procs[0].frames()
-    live, offline = vk.replay(config, db, frames, mode="frame")
+    live, offline = vk.replay(config, db, frames, mode="frame", grid=vk.grid_of(daemon.text()))
     vote = db.get_message_by_name("AOA_Vote").frame_id
     t_scenario = next(
         f.t

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import signal
 import socket
@@ -508,20 +509,44 @@ def changes(
 # --------------------------------------------------------------------------- offline replay
 
 
+#: the daemon's log line with its slot grid on the wall clock (gateway/daemon/loop.py)
+GRID_LINE = re.compile(
+    r"slot grid: slot 0 ends at ([0-9.]+) on the wall clock, then one slot every ([0-9.e-]+) s"
+)
+
+
+def grid_of(log_text: str) -> tuple[float, float]:
+    """(when slot 0 ends, the period), on the wall clock of the capture's stamps, from
+    the daemon's own log: its deadlines exactly, where an estimate from its output
+    frames would be off by the time a step takes in the guest."""
+    m = GRID_LINE.search(log_text)
+    if m is None:
+        raise AssertionError("the daemon's log has no slot grid line")
+    return float(m.group(1)), float(m.group(2))
+
+
 def replay(
-    config: Any, db: Any, frames: Sequence[Frame], mode: str = "timer"
+    config: Any,
+    db: Any,
+    frames: Sequence[Frame],
+    mode: str = "timer",
+    grid: tuple[float, float] | None = None,
 ) -> tuple[list[list[bytes]], list[list[bytes]]]:
     """The daemon's output frames per step, live (captured) and offline.
 
     Offline is a :class:`~gateway.core.pipeline.Pipeline` fed the captured input
-    frames in capture order, at their capture times. Timer mode: it steps where
-    the capture shows a step (the first variable's output frame), at that
-    frame's time. Frame mode: it steps as the live stepper does, on the frame
-    that completes a cycle (``Pipeline.ready``), at most once per slot of the
-    daemon's grid (whose origin is one period before its first output, a
-    deadline step while no sensor sent yet), and at a slot's deadline where the
-    capture shows a step that no frame triggered. Returns (live, offline): for
-    each step the payloads of the variables' output frames, in config order.
+    frames in capture order, at their capture times (the kernel's receive stamps,
+    which the daemon's loop sees too). Timer mode: it steps where the capture
+    shows a step (the first variable's output frame), at that frame's time, on
+    the frames received before the deadline of the slot that step closed, as the
+    loop assigns them (``grid``: :func:`grid_of` the daemon's log; without it, on
+    every frame before the output frame). Frame mode: it steps as the live stepper
+    does, on the frame that completes a cycle (``Pipeline.ready``), at most once
+    per slot of the daemon's grid (``grid``, else an origin one period before its
+    first output, a deadline step while no sensor sent yet), and at a slot's
+    deadline where the capture shows a step that no frame triggered. Returns
+    (live, offline): for each step the payloads of the variables' output frames,
+    in config order.
     """
     from gateway.core.pipeline import Pipeline
 
@@ -530,13 +555,17 @@ def replay(
     outputs = [db.get_message_by_name(v.output.message).frame_id for v in config.variables]
     period = 1.0 / config.rate_hz
     votes = [f.t for f in frames if f.msg.arbitration_id == outputs[0] and not f.msg.is_extended_id]
-    origin = votes[0] - period if votes else 0.0
+    if grid is not None:
+        origin, period = grid[0] - grid[1], grid[1]  # slot 0 begins a period before its end
+    else:
+        origin = votes[0] - period if votes else 0.0
     if mode == "frame":
         pipeline.expect_from(origin)
     live: list[list[bytes]] = []
     offline: list[list[bytes]] = []
     ahead = 0  # frame mode: offline steps taken before their output frame shows
     stepped_slot = -1
+    pending: list[Frame] = []  # timer mode with a grid: received, not yet voted
 
     def slot(t: float) -> int:
         return int((t - origin) // period)
@@ -546,12 +575,22 @@ def replay(
         if m.is_extended_id or m.is_error_frame or m.is_remote_frame:
             continue
         if m.arbitration_id in inputs:
+            if mode == "timer" and grid is not None:
+                pending.append(f)
+                continue
             pipeline.feed(m, f.t)
             if mode == "frame" and stepped_slot != slot(f.t) and pipeline.ready(f.t):
                 offline.append([bytes(x.data) for x in pipeline.step(f.t).frames])
                 stepped_slot, ahead = slot(f.t), ahead + 1
         elif m.arbitration_id == outputs[0]:
             live.append([bytes(m.data)])
+            if pending:  # the step closed the slot the output went out in the slot after
+                deadline = origin + slot(f.t) * period
+                k = 0
+                while k < len(pending) and pending[k].t < deadline:
+                    pipeline.feed(pending[k].msg, pending[k].t)
+                    k += 1
+                del pending[:k]
             if ahead:
                 ahead -= 1
             else:  # a deadline step: its slot is the one that just ended

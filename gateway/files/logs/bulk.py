@@ -232,6 +232,30 @@ def _u(b: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
     return out
 
 
+def _coalesced(parts: Iterator[Frames], size: int = CHUNK) -> Iterator[Frames]:
+    """Runs of at least ``size`` frames joined from smaller ones (a BLF container holds a
+    few thousand: every consumer pays a fixed cost per chunk, per input message for the
+    columnar feed). A reader error is raised after the frames read before it are yielded,
+    so that nothing read is lost, and a fallback reader that skips the frames delivered
+    starts at the first frame not yielded."""
+    buf: list[Frames] = []
+    n = 0
+    try:
+        for part in parts:
+            buf.append(part)
+            n += len(part)
+            if n >= size:
+                joined, buf, n = concat(buf), [], 0
+                yield joined
+    except Exception:
+        if buf:
+            joined, buf = concat(buf), []
+            yield joined
+        raise
+    if buf:
+        yield concat(buf)
+
+
 class _Irregular(Exception):
     """A container the array parse does not take: python-can's parse reads it."""
 
@@ -1015,7 +1039,7 @@ class BulkSource(LogSource):
         delivered = 0
         try:
             if fmt == "blf":
-                it: Iterator[Frames] = self._blf()
+                it: Iterator[Frames] = _coalesced(self._blf())
             else:
                 reader, lines, _ = _open(self.path, fmt)
                 self._text = lines
