@@ -59,6 +59,9 @@ from gateway.errors import QuadvoteError
 
 log = logging.getLogger(__name__)
 
+#: the reload server's and its workers' nice value (the lowest)
+RELOAD_NICE = 19
+
 #: the reload's defaults (the config's ``reload`` section)
 TIMEOUT_S = 10.0
 MEMORY_MB = 512
@@ -362,6 +365,11 @@ def serve() -> None:
     signal.signal(signal.SIGHUP, signal.SIG_IGN)
     logging.disable(logging.CRITICAL)  # warnings go back in the answer; the daemon logs
     rt.normal_scheduling()
+    # the lowest priority, inherited by every worker: where the loop has no real-time
+    # priority (none configured, a guest's emulated CPUs) a reload takes only the CPU the
+    # loop leaves, never the time of a slot (measured on a starved guest: an overrun)
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, RELOAD_NICE)
     from gateway.daemon import builder  # noqa: F401  (imported once, for every worker)
 
     while True:

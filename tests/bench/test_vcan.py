@@ -556,6 +556,8 @@ def test_link_down_and_up_is_one_outage(cfg: tuple[Any, Any], tmp_path: Path) ->
 
 #: steady steps before the SIGHUP: the same daemon's own baseline of missed slots
 HUP_STEADY_STEPS = 25
+#: steady windows the SIGHUP drill waits at most for one without a skipped deadline
+HUP_WINDOWS = 4
 
 #: a flood lasts this many of the daemon's steps (6 s at 5 Hz); RSS is sampled every
 #: half second meanwhile
@@ -697,8 +699,15 @@ def sighup_run(cfg: tuple[Any, Any], tmp_path_factory: pytest.TempPathFactory) -
     with vk.bench(tmp) as procs:
         cap = procs[0]
         daemon = steady_daemon(procs, cap, db, steady, cfg_path, tmp)
-        t_steady = time.time()
-        cap.wait_steps(HUP_STEADY_STEPS)  # the daemon's own steady steps, to compare with
+        # the daemon's own steady steps, to compare with: a window in which it kept every
+        # slot (a starved guest skips one now and then, reload or not: then the next
+        # window, a few at most, so that the test judges the reload, not the host)
+        for _ in range(HUP_WINDOWS):
+            t_steady = time.time()
+            cap.wait_steps(HUP_STEADY_STEPS)
+            window = [b for b in vk.beats(db, cap.frames()) if b.t >= t_steady]
+            if len(window) >= 2 and window[-1].skipped == window[0].skipped:
+                break
         vk.config_vm(tmp, params_edit=lower_upper)  # the same file, rewritten
         t_hup = time.time()
         mark = len(daemon.notify.seen)
