@@ -267,11 +267,14 @@ class Loop:
         bus.set_late_take(self.settings.period_s * LATE_TAKE_SHARE)
         # the grid on the wall clock, the clock of the frames' receive stamps (candump's):
         # which slot a captured frame was voted in is then a division, as the loop does it
-        wall = time.time() - self.clock.real_seconds(now_of() - start)
+        # (a division by the clock's speed: a virtual clock's real_seconds is its wait)
+        speed = self.clock.speed
+        wall = time.time() - (now_of() - start) / speed
+        real_period = self.settings.period_s / speed
         log.info(
             "slot grid: slot 0 ends at %.6f on the wall clock, then one slot every %g s",
-            wall + self.clock.real_seconds(self.settings.period_s),
-            self.clock.real_seconds(self.settings.period_s),
+            wall + real_period,
+            real_period,
         )
         end = math.inf if duration is None else start + duration
         newest = [-math.inf]  # arrival time of the newest frame fed
