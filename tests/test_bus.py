@@ -433,3 +433,26 @@ def test_a_wake_up_later_than_the_take_bound_still_has_its_time_to_take() -> Non
     assert gw.stats.backlog_slots == 0
     gw.shutdown()
     tx.shutdown()
+
+
+def test_a_drain_busy_at_its_deadline_stops_there_the_flood_rule() -> None:
+    # the loop was taking frames when the deadline came (more came than the slot could
+    # take): it steps on time, the rest is a backlog to shed, nothing is taken late
+    ch = channel()
+    clock = FakeClock()
+    gw = GatewayBus(lambda: vbus(ch), name="test", clock=clock)
+    gw.late_take_s = 0.05
+    tx = queue_stamped(ch, [(0x100 + i, 0.5 - i * 0.001) for i in range(20)])
+    seen: list[int] = []
+
+    def slow_sink(m: can.Message, t: float) -> None:
+        seen.append(m.arbitration_id)
+        clock.t += 0.001
+
+    until = clock.t + 0.0035
+    assert gw.drain(slow_sink, until=until) == 4
+    assert gw.stats.backlog_slots == 1 and gw.stats.taken_late == 0
+    assert gw.take_late(until, slow_sink) == 0  # the loop's call after its wait: nothing
+    assert seen == [0x100, 0x101, 0x102, 0x103] and gw.stats.backlog_slots == 1
+    gw.shutdown()
+    tx.shutdown()

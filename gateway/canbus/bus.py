@@ -534,19 +534,32 @@ class GatewayBus:
             return False
         return bool(ready)
 
-    def drain(self, sink: Sink, until: float = math.inf, limit: int = 100_000) -> int:
+    def drain(
+        self, sink: Sink, until: float = math.inf, limit: int = 100_000, busy: bool = False
+    ) -> int:
         """Hand the frames already queued (``recv(0)``) to ``sink(msg, arrival time)``.
 
-        Stops when the queue is empty or after ``limit`` frames; at ``until`` on the
-        bus's clock it goes on with :meth:`take_late` (the frames received before
-        ``until``, within ``late_take_s``), which counts a ``backlog_slots`` if frames
-        received before ``until`` are still queued when it has to stop.
+        Stops when the queue is empty or after ``limit`` frames, and at ``until`` on
+        the bus's clock. There, a drain that woke after ``until`` goes on with
+        :meth:`take_late` (the frames received before it, within ``late_take_s``);
+        one that was taking frames when ``until`` came (``busy``: the caller's
+        earlier drains of this wait took some) stops, the flood rule: more came than
+        the slot could take, the step must be on time, and a frame still queued
+        makes a ``backlog_slots`` (for :meth:`shed`); the loop's :meth:`take_late`
+        for that deadline then takes nothing.
         """
-        n = self._give_held(sink)
+        held = self._give_held(sink)
+        n = held
         while self.bus is not None and n < limit:
             now = self.clock()
             if now >= until:
-                return n + self.take_late(until, sink, limit - n)
+                if n == held and not busy:  # woke late: the frames received before it are due
+                    return n + self.take_late(until, sink, limit - n)
+                if self._late_for < until:
+                    self._late_for = until
+                    if self.queued():
+                        self.stats.backlog_slots += 1
+                return n
             msg = self._recv(0.0)
             if msg is None:
                 break

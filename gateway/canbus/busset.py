@@ -228,7 +228,7 @@ class BusSet:
         while turn:
             after = []
             for i in turn:
-                got = self.buses[i].drain(tags[i], until=deadline, limit=TURN)
+                got = self.buses[i].drain(tags[i], until=deadline, limit=TURN, busy=n > 0)
                 n += got
                 if got == TURN:
                     after.append(i)
