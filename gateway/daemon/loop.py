@@ -679,9 +679,11 @@ class Loop:
         below = self.stepper.quality_below_4_s(now)
         low = [f"{name} {secs:.2f} s" for name, secs in below.items() if secs > 0]
         shown = ", ".join(low[:6]) + (f" and {len(low) - 6} more" if len(low) > 6 else "")
+        late = self.bus.stats.taken_late
+        taken = f", {late} frames received before a deadline taken after it" if late else ""
         return (
-            f"{self.status_text()}, longest gap between steps {s.longest_gap_s * 1e3:.1f} ms; "
-            f"quality below 4: {shown or 'never'}"
+            f"{self.status_text()}{taken}, longest gap between steps "
+            f"{s.longest_gap_s * 1e3:.1f} ms; quality below 4: {shown or 'never'}"
         )
 
     def _describe(self) -> str:
