@@ -310,19 +310,19 @@ class ColumnarFeed:
             self._few(lo, hi)
         else:
             self._many(lo, hi)
-        # counters
+        # counters (one list of Python ints: a numpy scalar each costs more, every step)
         c = self._counts
         st = p.stats
-        d = c[hi] - c[lo]
+        d = (c[hi] - c[lo]).tolist()
         st.frames += hi - lo
-        st.error_frames += int(d[_ERRORF])
-        st.remote += int(d[_REMOTEF])
-        st.unknown_id += int(d[_UNKNOWN])
-        st.bad_length += int(d[_BADLEN])
-        st.undecodable += int(d[_UNDECODABLE])
-        st.accepted += int(d[_ACCEPTED])
-        st.bus_off += int(d[_BUSOFF])
-        st.restarted += int(d[_RESTARTED])
+        st.error_frames += d[_ERRORF]
+        st.remote += d[_REMOTEF]
+        st.unknown_id += d[_UNKNOWN]
+        st.bad_length += d[_BADLEN]
+        st.undecodable += d[_UNDECODABLE]
+        st.accepted += d[_ACCEPTED]
+        st.bus_off += d[_BUSOFF]
+        st.restarted += d[_RESTARTED]
         if d[_BUSOFF]:
             p._bus_off_seen = True
         last = int(self._last_ev[hi - 1])
