@@ -337,27 +337,41 @@ def test_a_late_wake_up_still_takes_the_frames_received_before_the_deadline() ->
     tx.shutdown()
 
 
+class Queued:
+    """A bus on a fake clock with ``frames`` (id, age) queued; its sink costs 1 ms a frame."""
+
+    def __init__(self, frames: list[tuple[int, float]], late_take_s: float) -> None:
+        ch = channel()
+        self.clock = FakeClock()
+        self.gw = GatewayBus(lambda: vbus(ch), name="test", clock=self.clock)
+        self.gw.late_take_s = late_take_s
+        self.tx = queue_stamped(ch, frames)
+        self.seen: list[int] = []
+
+    def sink(self, m: can.Message, t: float) -> None:
+        self.seen.append(m.arbitration_id)
+        self.clock.t += 0.001
+
+    def close(self) -> None:
+        self.gw.shutdown()
+        self.tx.shutdown()
+
+
+#: 20 frames received half a second ago and just after
+FLOOD = [(0x100 + i, 0.5 - i * 0.001) for i in range(20)]
+
+
 def test_taking_late_frames_is_bounded_and_the_rest_is_a_backlog_to_shed() -> None:
     # a flood received before the deadline: taken for at most late_take_s past it,
     # then the slot steps; what is left is counted as a backlog (the loop sheds it)
-    ch = channel()
-    clock = FakeClock()
-    gw = GatewayBus(lambda: vbus(ch), name="test", clock=clock)
-    gw.late_take_s = 0.0035
-    tx = queue_stamped(ch, [(0x100 + i, 0.5 - i * 0.001) for i in range(20)])
-    seen: list[int] = []
-
-    def slow_sink(m: can.Message, t: float) -> None:
-        seen.append(m.arbitration_id)
-        clock.t += 0.001  # each frame costs a millisecond
-
-    assert gw.take_late(clock.t, slow_sink) == 4
-    assert seen == [0x100, 0x101, 0x102, 0x103]
+    f = Queued(FLOOD, late_take_s=0.0035)
+    gw = f.gw
+    assert gw.take_late(f.clock.t, f.sink) == 4
+    assert f.seen == [0x100, 0x101, 0x102, 0x103]
     assert gw.stats.backlog_slots == 1 and gw.stats.taken_late == 4 and not gw.holding
     fed: list[tuple[can.Message, float]] = []
-    assert gw.shed(clock.t + 1.0, 0.1, sink(fed)) == 16  # all of them stale
-    gw.shutdown()
-    tx.shutdown()
+    assert gw.shed(f.clock.t + 1.0, 0.1, sink(fed)) == 16  # all of them stale
+    f.close()
 
 
 def test_a_frame_without_a_receive_stamp_is_not_known_early_and_is_held() -> None:
@@ -380,15 +394,10 @@ def test_a_frame_without_a_receive_stamp_is_not_known_early_and_is_held() -> Non
 
 def test_without_a_late_take_the_drain_stops_at_its_deadline_as_before() -> None:
     # late_take_s = 0 (the monitor, a calibration): nothing is taken past the deadline
-    ch = channel()
-    clock = FakeClock()
-    gw = GatewayBus(lambda: vbus(ch), name="test", clock=clock)
-    tx = queue_stamped(ch, [(0x101, 0.010), (0x102, 0.008)])
-    out: list[tuple[can.Message, float]] = []
-    assert gw.drain(sink(out), until=clock.t - 0.005) == 0
-    assert out == [] and gw.stats.backlog_slots == 1 and gw.stats.taken_late == 0
-    gw.shutdown()
-    tx.shutdown()
+    f = Queued([(0x101, 0.010), (0x102, 0.008)], late_take_s=0.0)
+    assert f.gw.drain(f.sink, until=f.clock.t - 0.005) == 0
+    assert f.seen == [] and f.gw.stats.backlog_slots == 1 and f.gw.stats.taken_late == 0
+    f.close()
 
 
 def test_two_buses_a_frame_held_on_one_is_handed_on_without_waiting_for_new_ones() -> None:
@@ -423,36 +432,20 @@ def test_two_buses_a_frame_held_on_one_is_handed_on_without_waiting_for_new_ones
 def test_a_wake_up_later_than_the_take_bound_still_has_its_time_to_take() -> None:
     # woke 100 ms after the deadline, with a 50 ms bound: the bound runs from the
     # wake-up, so the frames received before the deadline are still taken
-    ch = channel()
-    clock = FakeClock()
-    gw = GatewayBus(lambda: vbus(ch), name="test", clock=clock)
-    gw.late_take_s = 0.05
-    tx = queue_stamped(ch, [(0x101, 0.5), (0x102, 0.4)])
-    out: list[tuple[can.Message, float]] = []
-    assert gw.take_late(clock.t - 0.1, sink(out)) == 2
-    assert gw.stats.backlog_slots == 0
-    gw.shutdown()
-    tx.shutdown()
+    f = Queued([(0x101, 0.5), (0x102, 0.4)], late_take_s=0.05)
+    assert f.gw.take_late(f.clock.t - 0.1, f.sink) == 2
+    assert f.gw.stats.backlog_slots == 0
+    f.close()
 
 
 def test_a_drain_busy_at_its_deadline_stops_there_the_flood_rule() -> None:
     # the loop was taking frames when the deadline came (more came than the slot could
     # take): it steps on time, the rest is a backlog to shed, nothing is taken late
-    ch = channel()
-    clock = FakeClock()
-    gw = GatewayBus(lambda: vbus(ch), name="test", clock=clock)
-    gw.late_take_s = 0.05
-    tx = queue_stamped(ch, [(0x100 + i, 0.5 - i * 0.001) for i in range(20)])
-    seen: list[int] = []
-
-    def slow_sink(m: can.Message, t: float) -> None:
-        seen.append(m.arbitration_id)
-        clock.t += 0.001
-
-    until = clock.t + 0.0035
-    assert gw.drain(slow_sink, until=until) == 4
+    f = Queued(FLOOD, late_take_s=0.05)
+    gw = f.gw
+    until = f.clock.t + 0.0035
+    assert gw.drain(f.sink, until=until) == 4
     assert gw.stats.backlog_slots == 1 and gw.stats.taken_late == 0
-    assert gw.take_late(until, slow_sink) == 0  # the loop's call after its wait: nothing
-    assert seen == [0x100, 0x101, 0x102, 0x103] and gw.stats.backlog_slots == 1
-    gw.shutdown()
-    tx.shutdown()
+    assert gw.take_late(until, f.sink) == 0  # the loop's call after its wait: nothing
+    assert f.seen == [0x100, 0x101, 0x102, 0x103] and gw.stats.backlog_slots == 1
+    f.close()
