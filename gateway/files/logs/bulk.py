@@ -69,6 +69,10 @@ from gateway.files.logs.read import (
 
 #: frames per chunk of the text readers and of python-can's fallback
 CHUNK = 32_768
+#: BLF containers (a few thousand frames each) joined to runs of at least this many frames
+#: (_coalesced): measured on the 16-variable bench log, 8 192 keeps most of the CPU a run
+#: of 32 768 saves, and peak RSS flat (1 and 10 minutes: 80 and 82 MiB; at 32 768: 92, 97)
+BLF_RUN = 8_192
 
 # flag bits of Frames.flags
 EXT = 1
@@ -232,7 +236,7 @@ def _u(b: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
     return out
 
 
-def _coalesced(parts: Iterator[Frames], size: int = CHUNK) -> Iterator[Frames]:
+def _coalesced(parts: Iterator[Frames], size: int = BLF_RUN) -> Iterator[Frames]:
     """Runs of at least ``size`` frames joined from smaller ones (a BLF container holds a
     few thousand: every consumer pays a fixed cost per chunk, per input message for the
     columnar feed). A reader error is raised after the frames read before it are yielded,
