@@ -13,9 +13,10 @@ time, and a wait returns at its deadline even with frames still queued, so the
 loop steps on its grid whatever arrives. A frame belongs to the slot in which
 the kernel received it, not the one in which the loop got round to it: after a
 late wake-up, :meth:`GatewayBus.take_late` still hands on the frames stamped
-before the deadline (for at most ``late_take_s`` past it), and holds back the
-first one stamped after it for the next slot, so a starved loop votes what a
-replay of a candump of the same bus votes. What is still queued then is the
+before the deadline (for at most ``late_take_s`` from the wake-up), and holds back
+the first one stamped after it for the next slot, so a starved loop votes what a
+replay of a candump of the same bus votes; a drain still busy at the deadline (a
+flood) stops there, so that the step is on time. What is still queued then is the
 caller's to :meth:`GatewayBus.shed` (read and dropped without decoding, within a
 time budget, and counted); the kernel's receive queue bounds the rest.
 
