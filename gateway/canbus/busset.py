@@ -48,6 +48,22 @@ THREAD_QUEUE = 1 << 16
 THREAD_RECV_S = 0.5
 
 
+def _in_turns(first: list[int], take: Callable[[int, int], int]) -> int:
+    """Fair draining: ``take(i, n)`` takes up to :data:`TURN` frames off bus ``i`` (``n``:
+    the frames handed on so far), bus after bus, again for each bus that filled its turn,
+    until none does; returns the frames handed on."""
+    turn, n = first, 0
+    while turn:
+        after = []
+        for i in turn:
+            got = take(i, n)
+            n += got
+            if got == TURN:
+                after.append(i)
+        turn = after
+    return n
+
+
 class ThreadedFd(can.BusABC):
     """A bus without a file descriptor, read by a thread of its own, with an ``eventfd``
     that is readable while frames are queued (see the module docstring).
@@ -223,35 +239,22 @@ class BusSet:
             for fd in ready:
                 self.buses[fds[fd]].lose(OSError(9, "Bad file descriptor"), "select")
             return 0
-        turn = [fds[fd] for fd in ready]
-        n = 0
-        while turn:
-            after = []
-            for i in turn:
-                got = self.buses[i].drain(tags[i], until=deadline, limit=TURN, busy=n > 0)
-                n += got
-                if got == TURN:
-                    after.append(i)
-            turn = after
-        return n
+        buses = self.buses
+        return _in_turns(
+            [fds[fd] for fd in ready],
+            lambda i, n: buses[i].drain(tags[i], until=deadline, limit=TURN, busy=n > 0),
+        )
 
     def take_late(self, deadline: float, sink: Sink) -> int:
         """Every bus's frames received before ``deadline`` and still queued after it
         (:meth:`GatewayBus.take_late`), in turns of :data:`TURN` as :meth:`wait` drains."""
         if not self.multi:
             return self.buses[0].take_late(deadline, sink)
-        tags = self._tags(sink)
-        turn = list(range(len(self.buses)))
-        n = 0
-        while turn:
-            after = []
-            for i in turn:
-                got = self.buses[i].take_late(deadline, tags[i], limit=TURN)
-                n += got
-                if got == TURN:
-                    after.append(i)
-            turn = after
-        return n
+        tags, buses = self._tags(sink), self.buses
+        return _in_turns(
+            list(range(len(buses))),
+            lambda i, _n: buses[i].take_late(deadline, tags[i], limit=TURN),
+        )
 
     def set_late_take(self, seconds: float) -> None:
         """How long past a deadline the buses may still take frames received before it."""
