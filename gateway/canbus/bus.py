@@ -628,11 +628,9 @@ class GatewayBus:
                 break
             sink(msg, self.clock())
             n += 1
-        else:
-            self.stats.taken_late += n
-            return n  # the limit: the caller's next turn goes on for the same deadline
         self.stats.taken_late += n
-        self._late_for = deadline
+        if n < limit:  # done (held, empty, bound); at the limit the caller's next turn goes on
+            self._late_for = deadline
         return n
 
     def shed(self, until: float, older_than_s: float, sink: Sink) -> int:
