@@ -400,9 +400,11 @@ def test_without_a_late_take_the_drain_stops_at_its_deadline_as_before() -> None
     f.close()
 
 
+@pytest.mark.realtime
 def test_two_buses_a_frame_held_on_one_is_handed_on_without_waiting_for_new_ones() -> None:
     # bus b held a frame back for the next slot; nothing new comes on either bus:
     # the next wait hands it on at once (tagged with its bus), not at the deadline
+    # (the wall clock: the wait's return within 2 s of a 5 s deadline)
     from gateway.canbus.busset import BusSet
 
     chans = [channel(), channel()]
