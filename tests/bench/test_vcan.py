@@ -258,9 +258,7 @@ def test_live_equals_replay_in_timer_mode_within_one_cycle(
     # voted, and goes into the next step. So: the same events, in the same order,
     # each at the same step or one step apart (the documented tolerance).
     config, db = cfg
-    live, offline = vk.replay(
-        config, db, paper_timer["frames"], grid=vk.grid_of(paper_timer["log"])
-    )
+    live, offline = vk.replay(config, db, paper_timer["frames"], vk.grid_of(paper_timer["log"]))
     assert len(live) == len(offline) > PAPER_S * vk.RATE_HZ
     # The same tolerance at the start: the daemon's first step may come before it has
     # read a variable's first frames (an emulated CPU decodes a burst slowly), which the
@@ -281,9 +279,10 @@ def test_live_equals_replay_in_timer_mode_within_one_cycle(
             abs(x[0] - y[0]) <= 1 for x, y in zip(a, b, strict=True)
         )
         if not same and (late or backlog):
-            # a step woken late drains the bus only up to its deadline: frames received
-            # before it are voted a slot later than their capture times say, and a lane's
-            # value can then differ for a step, not only shift (seen beside a host hog)
+            # frames received before a deadline that the daemon did not take for its slot
+            # (a late take cut at its quarter period: a backlog) are voted a slot later
+            # than their capture times say, and a lane's value can then differ for a step,
+            # not only shift (seen beside a host hog before the late take)
             raise AssertionError(
                 f"cannot judge {name} live against the replay within one step: the daemon "
                 f"woke late {late} times and ended {backlog} cycles with a backlog in the "
@@ -317,7 +316,7 @@ def test_live_equals_replay_in_frame_mode_exactly(cfg: tuple[Any, Any], tmp_path
         play.proc.wait(PLAYER_HANG_S)
         daemon.stop()  # before the sensors' silence reaches a timeout: no timing at the edge
         frames = procs[0].frames()
-    live, offline = vk.replay(config, db, frames, mode="frame", grid=vk.grid_of(daemon.text()))
+    live, offline = vk.replay(config, db, frames, vk.grid_of(daemon.text()), mode="frame")
     vote = db.get_message_by_name("AOA_Vote").frame_id
     t_scenario = next(
         f.t
@@ -338,7 +337,7 @@ def test_live_equals_replay_in_frame_mode_exactly(cfg: tuple[Any, Any], tmp_path
     assert len(live) - k0 >= 0.9 * 25 * vk.RATE_HZ, (len(live), k0)
     late, backlog = bs[-1].late - bs[0].late, bs[-1].backlog - bs[0].backlog
     if live[k0:] != offline[k0:] and (late or backlog):
-        # as in timer mode: a step woken late drains only up to its deadline
+        # as in timer mode: frames received before a deadline, not taken for its slot
         raise AssertionError(
             f"cannot judge frame mode's steps against the replay exactly: the daemon woke "
             f"late {late} times and ended {backlog} cycles with a backlog in the scenario "

@@ -529,8 +529,8 @@ def replay(
     config: Any,
     db: Any,
     frames: Sequence[Frame],
+    grid: tuple[float, float],
     mode: str = "timer",
-    grid: tuple[float, float] | None = None,
 ) -> tuple[list[list[bytes]], list[list[bytes]]]:
     """The daemon's output frames per step, live (captured) and offline.
 
@@ -539,12 +539,10 @@ def replay(
     which the daemon's loop sees too). Timer mode: it steps where the capture
     shows a step (the first variable's output frame), at that frame's time, on
     the frames received before the deadline of the slot that step closed, as the
-    loop assigns them (``grid``: :func:`grid_of` the daemon's log; without it, on
-    every frame before the output frame). Frame mode: it steps as the live stepper
-    does, on the frame that completes a cycle (``Pipeline.ready``), at most once
-    per slot of the daemon's grid (``grid``, else an origin one period before its
-    first output, a deadline step while no sensor sent yet), and at a slot's
-    deadline where the capture shows a step that no frame triggered. Returns
+    loop assigns them. Frame mode: it steps as the live stepper does, on the frame
+    that completes a cycle (``Pipeline.ready``), at most once per slot of the
+    daemon's grid, and at a slot's deadline where the capture shows a step that no
+    frame triggered. ``grid``: the daemon's own (:func:`grid_of` its log). Returns
     (live, offline): for each step the payloads of the variables' output frames,
     in config order.
     """
@@ -553,19 +551,14 @@ def replay(
     pipeline = Pipeline(config, db)
     inputs = {f["can_id"] for f in pipeline.can_filters() if not f["extended"]}
     outputs = [db.get_message_by_name(v.output.message).frame_id for v in config.variables]
-    period = 1.0 / config.rate_hz
-    votes = [f.t for f in frames if f.msg.arbitration_id == outputs[0] and not f.msg.is_extended_id]
-    if grid is not None:
-        origin, period = grid[0] - grid[1], grid[1]  # slot 0 begins a period before its end
-    else:
-        origin = votes[0] - period if votes else 0.0
+    origin, period = grid[0] - grid[1], grid[1]  # slot 0 begins a period before its end
     if mode == "frame":
         pipeline.expect_from(origin)
     live: list[list[bytes]] = []
     offline: list[list[bytes]] = []
     ahead = 0  # frame mode: offline steps taken before their output frame shows
     stepped_slot = -1
-    pending: list[Frame] = []  # timer mode with a grid: received, not yet voted
+    pending: list[Frame] = []  # timer mode: received, not yet voted
 
     def slot(t: float) -> int:
         return int((t - origin) // period)
@@ -575,7 +568,7 @@ def replay(
         if m.is_extended_id or m.is_error_frame or m.is_remote_frame:
             continue
         if m.arbitration_id in inputs:
-            if mode == "timer" and grid is not None:
+            if mode == "timer":
                 pending.append(f)
                 continue
             pipeline.feed(m, f.t)
